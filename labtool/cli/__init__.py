@@ -1,0 +1,37 @@
+"""The ``labtool`` command line (typer).
+
+Commands import their heavy dependencies (cv2, rerun, textual) inside the command body, so
+``labtool --help`` stays instant. Every :class:`labtool.errors.LabtoolError` is reported as one line
+on stderr with its exit code (2 bad input, 3 calibration failed, 4 device error).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from ..errors import LabtoolError
+from .calibrate import calibrate_app
+from .pattern import pattern_app
+from .sim import sim_app
+
+app = typer.Typer(
+    name="labtool",
+    help="Acquisition and calibration for active vision rigs: patterns, calibration, recipes.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(pattern_app, name="pattern")
+app.add_typer(calibrate_app, name="calibrate")
+app.add_typer(sim_app, name="sim")
+
+
+def main() -> None:
+    """Console-script entry point: run the typer app, turning labtool errors into one line."""
+    try:
+        app()
+    except LabtoolError as err:
+        print(f"labtool: error: {err}", file=sys.stderr)
+        sys.exit(err.exit_code)

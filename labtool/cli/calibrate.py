@@ -1,0 +1,5 @@
+"""placeholder"""
+
+import typer
+
+calibrate_app = typer.Typer()

@@ -1,0 +1,5 @@
+"""placeholder"""
+
+import typer
+
+sim_app = typer.Typer()

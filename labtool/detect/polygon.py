@@ -1,0 +1,321 @@
+"""Find a printed dark regular polygon (the dodecagon) and its vertices with sub-pixel accuracy.
+
+Pipeline: threshold at several levels -> dark connected regions -> polygon approximation with
+the expected number of corners, convex, dark inside and bright outside -> per side, sub-pixel
+edge points on profiles across the side (away from the corners) -> a quadratic curve per side
+(lens distortion bends the imaged sides) -> vertices as intersections of adjacent side curves.
+
+Vertices are returned in cyclic order with a negative naive signed area in image coordinates
+(x right, y down; the order looks anticlockwise on screen), which is the anticlockwise order of the
+target frame seen from its printed side (docs/conventions.md); the starting vertex is arbitrary.
+A view that cannot be used comes back with ``ok = False`` and a ``reason``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ImageReadError
+from ..geometry.lines import fit_line, intersect_lines
+from .subpixel import edge_crossings
+
+
+@dataclass(frozen=True)
+class PolygonDetectorConfig:
+    """Detector settings.
+
+    n_sides: the polygon's number of sides (12 for the book's dodecagon).
+    min_side_px: shorter sides mean the pattern is too small in the image.
+    border_px: a region closer than this to the image border is "cut by the border".
+    sample_step_px: spacing of the edge profiles along each side.
+    corner_clearance_px: profiles start this far from a corner.
+    curved_sides: fit a quadratic per side (for lens distortion); else a straight line.
+    min_contrast: grey levels between ink and paper.
+    """
+
+    n_sides: int = 12
+    min_side_px: float = 12.0
+    border_px: int = 3
+    sample_step_px: float = 1.0
+    corner_clearance_px: float = 3.5
+    curved_sides: bool = True
+    min_contrast: float = 25.0
+
+
+@dataclass
+class PolygonDetection:
+    """Result of :func:`detect_polygon`.
+
+    ok, reason: whether the view is usable and, if not, why (an operator-level sentence).
+    vertices: (n, 2) px, cyclic, negative naive signed area (see module doc); empty when not ok.
+    edge_points: per side k (from vertex k to k+1) the sub-pixel edge points (M_k, 2) px.
+    side_rms_px: (n,) RMS distance of each side's edge points to its fitted curve.
+    side_curvature: (n,) the quadratic coefficient of each side (px^-1).
+    """
+
+    ok: bool
+    reason: str = ""
+    vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    edge_points: list[np.ndarray] = field(default_factory=list)
+    side_rms_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    side_curvature: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+
+def to_grey(image: np.ndarray) -> np.ndarray:
+    """Greyscale float64 (H, W) from a grey or RGB/BGR image (any integer or float dtype)."""
+    img = np.asarray(image)
+    if img.ndim == 3:
+        img = img[..., :3].mean(axis=2)
+    if img.ndim != 2 or img.size == 0:
+        raise ImageReadError(f"expected a greyscale or colour image, got an array of shape {np.shape(image)}")
+    g = img.astype(np.float64)
+    if np.issubdtype(np.asarray(image).dtype, np.integer) and np.asarray(image).dtype.itemsize > 1:
+        g *= 255.0 / np.iinfo(np.asarray(image).dtype).max
+    return g
+
+
+def detect_polygon(
+    image: np.ndarray, config: PolygonDetectorConfig = PolygonDetectorConfig()
+) -> PolygonDetection:
+    """Detect the dark ``config.n_sides``-gon in ``image``; see the module docstring."""
+    import cv2
+
+    grey = to_grey(image)
+    h, w = grey.shape
+    lo, hi = np.percentile(grey, [1, 99])
+    if hi - lo < config.min_contrast:
+        return PolygonDetection(False, f"no pattern: the image has no contrast (grey {lo:.0f}-{hi:.0f})")
+    small_reason = ""
+    cut_reason = ""
+    occluded_reason = ""
+    best: tuple[float, np.ndarray] | None = None
+    for frac in (0.5, 0.35, 0.65):
+        level = lo + frac * (hi - lo)
+        mask = (grey < level).astype(np.uint8)
+        contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+        for c in contours:
+            area = cv2.contourArea(c)
+            if area < 100:
+                continue
+            pts = c[:, 0, :].astype(np.float64)
+            hull = cv2.convexHull(c)
+            hull_area = cv2.contourArea(hull)
+            solidity = area / hull_area if hull_area > 0 else 0
+            approx = _approx_polygon(c, config.n_sides)
+            touches = (
+                pts[:, 0].min() < config.border_px
+                or pts[:, 1].min() < config.border_px
+                or pts[:, 0].max() > w - 1 - config.border_px
+                or pts[:, 1].max() > h - 1 - config.border_px
+            )
+            if approx is None:
+                # Near-miss diagnostics: a big, mostly convex dark region with straight sides.
+                if solidity > 0.9 and area > 2000:
+                    if touches:
+                        cut_reason = "the pattern is cut by the image border"
+                    elif solidity < 0.985 or _n_corners(c) not in (config.n_sides,):
+                        occluded_reason = (
+                            f"a dark region with {_n_corners(c)} corners instead of "
+                            f"{config.n_sides}: the pattern is occluded or not fully visible"
+                        )
+                continue
+            if touches:
+                cut_reason = "the pattern is cut by the image border"
+                continue
+            if not _is_convex(approx):
+                occluded_reason = "the polygon is not convex: the pattern is occluded"
+                continue
+            sides = np.linalg.norm(np.roll(approx, -1, axis=0) - approx, axis=1)
+            if sides.min() < config.min_side_px:
+                small_reason = (
+                    f"the pattern is too small in the image (shortest side {sides.min():.0f} px, "
+                    f"need {config.min_side_px:.0f} px): move closer"
+                )
+                continue
+            if solidity < 0.97:
+                occluded_reason = "the polygon's outline is notched: the pattern is occluded"
+                continue
+            if best is None or area > best[0]:
+                best = (area, _corners_from_contour(pts, approx))
+        if best is not None:
+            break
+    if best is None:
+        reason = (
+            cut_reason or occluded_reason or small_reason or f"no {config.n_sides}-sided dark polygon found"
+        )
+        return PolygonDetection(False, reason)
+    return refine_polygon(grey, best[1], config)
+
+
+def _approx_polygon(contour: np.ndarray, n: int) -> np.ndarray | None:
+    """Corners (n, 2) of ``contour`` by Douglas-Peucker at increasing tolerance, or None."""
+    import cv2
+
+    peri = cv2.arcLength(contour, True)
+    for eps in (0.004, 0.006, 0.008, 0.011, 0.015, 0.02):
+        approx = cv2.approxPolyDP(contour, max(1.0, eps * peri), True)
+        if len(approx) == n:
+            return approx[:, 0, :].astype(np.float64)
+        if len(approx) < n:
+            return None
+    return None
+
+
+def _corners_from_contour(pts: np.ndarray, approx: np.ndarray) -> np.ndarray:
+    """Better corners: lines fitted to the middle of each run of contour points between
+    the approximate corners, intersected (accurate to about half a pixel)."""
+    n = len(approx)
+    idx = np.array([np.argmin(np.linalg.norm(pts - a, axis=1)) for a in approx])
+    order = np.argsort(idx)
+    idx, approx = idx[order], approx[order]
+    lines = []
+    for k in range(n):
+        i0, i1 = idx[k], idx[(k + 1) % n]
+        run = pts[i0:i1] if i1 > i0 else np.vstack([pts[i0:], pts[:i1]])
+        m = len(run)
+        mid = run[int(0.2 * m) : max(int(0.8 * m), int(0.2 * m) + 2)]
+        if len(mid) < 2:
+            return approx
+        lines.append(fit_line(mid))
+    out = np.array([intersect_lines(lines[k - 1], lines[k]) for k in range(n)])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = out[:, :2] / out[:, 2:]
+    if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - approx, axis=1)) > 20:
+        return approx
+    return out
+
+
+def _n_corners(contour: np.ndarray) -> int:
+    import cv2
+
+    peri = cv2.arcLength(contour, True)
+    return len(cv2.approxPolyDP(contour, max(1.0, 0.008 * peri), True))
+
+
+def _is_convex(poly: np.ndarray) -> bool:
+    d1 = np.roll(poly, -1, axis=0) - poly
+    d2 = np.roll(d1, -1, axis=0)
+    cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    return bool(np.all(cross > 0) or np.all(cross < 0))
+
+
+def _orient_like_target(poly: np.ndarray) -> np.ndarray:
+    """Reorder so the naive signed area (x right, y down) is negative, the target's order."""
+    x, y = poly[:, 0], poly[:, 1]
+    area = 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    return poly[::-1].copy() if area > 0 else poly
+
+
+def refine_polygon(
+    grey: np.ndarray, corners: np.ndarray, config: PolygonDetectorConfig = PolygonDetectorConfig()
+) -> PolygonDetection:
+    """Sub-pixel vertices from approximate ``corners`` (n, 2) of a dark polygon in ``grey``."""
+    V = _orient_like_target(np.asarray(corners, float))
+    n = len(V)
+    min_side = np.linalg.norm(np.roll(V, -1, axis=0) - V, axis=1).min()
+    curves: list[_SideCurve] = []
+    edge_points: list[np.ndarray] = []
+    for _ in range(2):  # second pass restarts from the refined vertices
+        curves, edge_points = [], []
+        for k in range(n):
+            p, q = V[k], V[(k + 1) % n]
+            fit = _fit_side(grey, p, q, config)
+            if fit is None:
+                return PolygonDetection(
+                    False, f"side {k} has no clean edge: the pattern is occluded or blurred"
+                )
+            curves.append(fit[0])
+            edge_points.append(fit[1])
+        newV = np.array([_intersect_curves(curves[k - 1], curves[k], V[k]) for k in range(n)])
+        if not np.all(np.isfinite(newV)) or np.max(np.linalg.norm(newV - V, axis=1)) > 0.25 * min_side:
+            return PolygonDetection(
+                False, "the sides do not meet in clean corners: occluded or not the pattern"
+            )
+        V = newV
+    rms = np.array([c.rms for c in curves])
+    if np.any(rms > 0.5):
+        k = int(np.argmax(rms))
+        return PolygonDetection(
+            False, f"side {k} is not straight (edge RMS {rms[k]:.2f} px): occluded or creased"
+        )
+    return PolygonDetection(True, "", V, edge_points, rms, np.array([c.c for c in curves]))
+
+
+@dataclass
+class _SideCurve:
+    """``e(s) = a + b s + c s^2`` in the frame of a side: origin ``o``, direction ``d``, normal ``nrm``."""
+
+    o: np.ndarray
+    d: np.ndarray
+    nrm: np.ndarray
+    a: float
+    b: float
+    c: float
+    rms: float
+
+    def residual(self, p: np.ndarray) -> float:
+        s = (p - self.o) @ self.d
+        return float((p - self.o) @ self.nrm - (self.a + s * (self.b + s * self.c)))
+
+    def gradient(self, p: np.ndarray) -> np.ndarray:
+        s = (p - self.o) @ self.d
+        return self.nrm - (self.b + 2 * self.c * s) * self.d
+
+
+def _fit_side(grey, p, q, config) -> tuple[_SideCurve, np.ndarray] | None:
+    L = np.linalg.norm(q - p)
+    d = (q - p) / L
+    # outward normal: with negative naive signed area the interior lies to the right of d
+    nrm = np.array([-d[1], d[0]])
+    # Clearance from the corners, where the blurred corner bends the edge profiles. For a convex
+    # corner the inward profile never reaches the neighbouring side, so a blur radius suffices.
+    c0 = c1 = min(0.3 * L, config.corner_clearance_px)
+    if L - c0 - c1 < 6:
+        return None
+    s = np.arange(c0, L - c1, config.sample_step_px)
+    pts = p + s[:, None] * d
+    off, ok = edge_crossings(
+        grey, pts, np.broadcast_to(nrm, pts.shape), half_width=6.0, min_contrast=config.min_contrast
+    )
+    if ok.sum() < 6:
+        return None
+    e = off[ok]
+    s = s[ok]
+    edge = pts[ok] + e[:, None] * nrm
+    deg = 2 if config.curved_sides and len(s) >= 12 else 1
+    keep = np.ones(len(s), bool)
+    for _ in range(3):  # robust: drop profiles hit by clutter or noise bursts
+        coef = np.polyfit(s[keep], e[keep], deg)
+        r = e - np.polyval(coef, s)
+        mad = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep]))) + 1e-3
+        new_keep = np.abs(r) < max(4 * mad, 0.05)
+        if new_keep.sum() < 6 or np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+    coef = np.polyfit(s[keep], e[keep], deg)
+    r = e[keep] - np.polyval(coef, s[keep])
+    if deg == 1:
+        coef = np.r_[0.0, coef]
+    curve = _SideCurve(p, d, nrm, a=coef[2], b=coef[1], c=coef[0], rms=float(np.sqrt(np.mean(r**2))))
+    return curve, edge[keep]
+
+
+def _intersect_curves(c1: _SideCurve, c2: _SideCurve, guess: np.ndarray) -> np.ndarray:
+    """Point where two side curves meet, by Newton's method from ``guess``."""
+    x = np.asarray(guess, float).copy()
+    for _ in range(10):
+        f = np.array([c1.residual(x), c2.residual(x)])
+        J = np.vstack([c1.gradient(x), c2.gradient(x)])
+        try:
+            dx = np.linalg.solve(J, f)
+        except np.linalg.LinAlgError:
+            return np.array([np.nan, np.nan])
+        x -= dx
+        if np.abs(dx).max() < 1e-10:
+            break
+    return x
