@@ -13,6 +13,7 @@ import typer
 
 from ..errors import LabtoolError
 from .calibrate import calibrate_app
+from .devices import devices_app
 from .pattern import pattern_app
 from .sim import sim_app
 
@@ -26,6 +27,7 @@ app = typer.Typer(
 app.add_typer(pattern_app, name="pattern")
 app.add_typer(calibrate_app, name="calibrate")
 app.add_typer(sim_app, name="sim")
+app.add_typer(devices_app, name="devices")
 
 
 def main() -> None:

@@ -1,0 +1,297 @@
+"""Maximum-likelihood refinement for planar targets: K, lens distortion and every view's pose.
+
+The cost sums, in pixels,
+
+* the reprojection error of the target's model points (e.g. the polygon vertices), and
+* the distance of every sub-pixel edge point to the projected side it belongs to, measured
+  along the projected side's normal (a side bends under lens distortion, so it is projected
+  point by point). Each edge point's foot on the side is found by back-projecting it through the
+  current model; the foot is then held fixed for one solve, which leaves the normal distance
+  unchanged to first order, and re-computed in an outer loop.
+
+scipy's ``least_squares`` (trust-region reflective, exact trust-region solves) is used with a
+robust loss and a forward-difference Jacobian that exploits its block structure (each view's
+residuals depend on the shared intrinsics and on its own pose only).
+
+Conventions: ``x_cam = R X + t``; target points in the target plane ``Z = 0`` (mm); OpenCV's
+Brown-Conrady distortion ``(k1, k2, p1, p2, k3)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .. import geometry as g
+from ..errors import ConvergenceError, DegenerateInputError
+from ..models.camera import CameraModel, distort_normalised, undistort_normalised
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """What the refinement estimates and how.
+
+    fix_skew: keep the skew at 0.
+    k3: also estimate the sixth-order radial term (else held at its initial value).
+    tangential: estimate p1, p2 (else held at 0).
+    loss, f_scale_px: scipy robust loss and its scale (px); residuals beyond it are down-weighted.
+    outer_iterations: foot re-computation rounds.
+    """
+
+    fix_skew: bool = True
+    k3: bool = False
+    tangential: bool = True
+    loss: str = "huber"
+    f_scale_px: float = 0.5
+    outer_iterations: int = 3
+    max_nfev: int = 200
+
+
+@dataclass
+class TargetObservation:
+    """One view: image positions of the model points and the edge points of each side.
+
+    points: (P, 2) px, matching ``PlanarTarget.points`` row for row.
+    edge_points: per side of ``PlanarTarget.sides``, (M_k, 2) px.
+    """
+
+    points: np.ndarray
+    edge_points: list[np.ndarray] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class PlanarTarget:
+    """Model of a planar target: points (P, 2) mm and sides as index pairs into ``points``."""
+
+    points: np.ndarray
+    sides: tuple[tuple[int, int], ...]
+
+
+@dataclass
+class RefineResult:
+    """Output of :func:`refine_planar`.
+
+    camera: refined model. poses: per view ``(R, t)``. rms_px: over all residuals.
+    view_rms_px: per view. std: one-sigma standard deviations keyed by parameter name
+    (``fx, fy, cx, cy, [skew], k1, k2, p1, p2, [k3]``). rms_history: RMS after each iteration.
+    residuals: per view, (vertex residual vectors (P, 2), edge points (M, 2), edge residuals (M,)).
+    """
+
+    camera: CameraModel
+    poses: list[tuple[np.ndarray, np.ndarray]]
+    rms_px: float
+    view_rms_px: np.ndarray
+    std: dict[str, float]
+    rms_history: list[float]
+    residuals: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def pose_from_homography(K: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pose ``(R, t)`` of a plane ``Z = 0`` from its homography ``H_img_target`` and ``K``.
+
+    ``[r1 r2 t] = lambda K^-1 H`` with the sign giving the plane in front of the camera; ``R``
+    is the nearest rotation.
+    """
+    A = np.linalg.solve(K, H)
+    lam = 2.0 / (np.linalg.norm(A[:, 0]) + np.linalg.norm(A[:, 1]))
+    if A[2, 2] * lam < 0:
+        lam = -lam
+    r1, r2, t = lam * A[:, 0], lam * A[:, 1], lam * A[:, 2]
+    R = g.nearest_rotation(np.column_stack([r1, r2, np.cross(r1, r2)]))
+    return R, t
+
+
+class _Packing:
+    """Parameter vector layout: intrinsics, distortion, then 6 per view (rvec, t)."""
+
+    def __init__(self, options: RefineOptions, n_views: int):
+        self.intr_names = ["fx", "fy", "cx", "cy"] + ([] if options.fix_skew else ["skew"])
+        self.dist_names = ["k1", "k2"] + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
+        self.n_global = len(self.intr_names) + len(self.dist_names)
+        self.n_views = n_views
+        self.size = self.n_global + 6 * n_views
+
+    def pack(self, cam: CameraModel, poses: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        K, d = cam.K, cam.dist
+        intr = [K[0, 0], K[1, 1], K[0, 2], K[1, 2]] + ([] if "skew" not in self.intr_names else [K[0, 1]])
+        dmap = dict(zip(["k1", "k2", "p1", "p2", "k3"], d, strict=True))
+        x = [*intr, *[dmap[n] for n in self.dist_names]]
+        for R, t in poses:
+            x.extend(g.rvec_from_R(R))
+            x.extend(t)
+        return np.asarray(x, float)
+
+    def unpack(self, x: np.ndarray, base: CameraModel) -> tuple[CameraModel, list[tuple[np.ndarray, np.ndarray]]]:
+        ni = len(self.intr_names)
+        fx, fy, cx, cy = x[:4]
+        skew = x[4] if ni == 5 else 0.0
+        d = dict(zip(["k1", "k2", "p1", "p2", "k3"], base.dist, strict=True))
+        if "p1" not in self.dist_names:
+            d["p1"] = d["p2"] = 0.0
+        for name, v in zip(self.dist_names, x[ni : self.n_global], strict=True):
+            d[name] = v
+        K = np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        cam = CameraModel(K, [d["k1"], d["k2"], d["p1"], d["p2"], d["k3"]], base.image_size)
+        poses = []
+        for v in range(self.n_views):
+            p = x[self.n_global + 6 * v : self.n_global + 6 * v + 6]
+            poses.append((g.R_from_rvec(p[:3]), p[3:]))
+        return cam, poses
+
+
+def _project(cam_K: np.ndarray, dist: np.ndarray, R: np.ndarray, t: np.ndarray, XY: np.ndarray) -> np.ndarray:
+    Xc = XY[:, :1] * R[:, 0] + XY[:, 1:2] * R[:, 1] + t
+    xy = distort_normalised(Xc[:, :2] / Xc[:, 2:3], dist)
+    u = cam_K[0, 0] * xy[:, 0] + cam_K[0, 1] * xy[:, 1] + cam_K[0, 2]
+    v = cam_K[1, 1] * xy[:, 1] + cam_K[1, 2]
+    return np.c_[u, v]
+
+
+def _back_project(cam: CameraModel, R: np.ndarray, t: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Target-plane points (N, 2) seen at pixels ``uv`` (N, 2)."""
+    xy = undistort_normalised(cam.pixels_to_normalised(uv), cam.dist)
+    H = np.column_stack([R[:, 0], R[:, 1], t])
+    return g.apply_homography(np.linalg.inv(H), xy)
+
+
+def _feet(cam, poses, target, observations) -> list[list[np.ndarray]]:
+    """Foot parameter s in [0, 1] along each side for every edge point (back-projection)."""
+    feet = []
+    for (R, t), obs in zip(poses, observations, strict=True):
+        per_side = []
+        for (i, j), pts in zip(target.sides, obs.edge_points, strict=True):
+            if len(pts) == 0:
+                per_side.append(np.zeros(0))
+                continue
+            A, B = target.points[i], target.points[j]
+            X = _back_project(cam, R, t, pts)
+            s = (X - A) @ (B - A) / ((B - A) @ (B - A))
+            per_side.append(np.nan_to_num(s, nan=0.5))
+        feet.append(per_side)
+    return feet
+
+
+def refine_planar(
+    camera: CameraModel,
+    poses: list[tuple[np.ndarray, np.ndarray]],
+    target: PlanarTarget,
+    observations: list[TargetObservation],
+    options: RefineOptions = RefineOptions(),
+    progress: Callable[[int, float], None] | None = None,
+) -> RefineResult:
+    """Refine ``camera`` and ``poses`` (one per observation) on all observations; see module doc.
+
+    ``progress(iteration, rms_px)`` is called after every trust-region iteration.
+    Raises :class:`ConvergenceError` if the solution leaves the physical range (focal length
+    non-positive, target behind the camera).
+    """
+    if len(observations) != len(poses):
+        raise DegenerateInputError(f"{len(poses)} poses for {len(observations)} views")
+    pk = _Packing(options, len(observations))
+    x = pk.pack(camera, poses)
+    history: list[float] = []
+    sides = [(target.points[i], target.points[j]) for i, j in target.sides]
+    # Residuals of view v depend on the globals and on pose v only: a forward-difference
+    # Jacobian needs one evaluation per global parameter and six for all the poses together.
+    counts = [2 * len(o.points) + sum(len(e) for e in o.edge_points) for o in observations]
+    n_res = int(sum(counts))
+    row_start = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+    feet = _feet(camera, poses, target, observations)
+
+    def residuals(x: np.ndarray, feet=None, per_view: bool = False):
+        cam, ps = pk.unpack(x, camera)
+        K, dist = cam.K, cam.dist
+        out, detail = [], []
+        for v, ((R, t), obs) in enumerate(zip(ps, observations, strict=True)):
+            rv = _project(K, dist, R, t, target.points) - obs.points
+            res_e, pts_e = [], []
+            for k, ((A, B), pts) in enumerate(zip(sides, obs.edge_points, strict=True)):
+                if len(pts) == 0:
+                    continue
+                s = feet[v][k]
+                F = A + s[:, None] * (B - A)
+                eps = 1e-3 * (B - A)
+                f = _project(K, dist, R, t, F)
+                tang = _project(K, dist, R, t, F + eps) - _project(K, dist, R, t, F - eps)
+                nrm = np.c_[-tang[:, 1], tang[:, 0]] / np.linalg.norm(tang, axis=1)[:, None]
+                res_e.append(np.einsum("ij,ij->i", pts - f, nrm))
+                pts_e.append(pts)
+            re = np.concatenate(res_e) if res_e else np.zeros(0)
+            out.append(rv.ravel())
+            out.append(re)
+            if per_view:
+                detail.append((rv, np.vstack(pts_e) if pts_e else np.zeros((0, 2)), re))
+        r = np.concatenate(out)
+        return (r, detail) if per_view else r
+
+    def jacobian(x: np.ndarray, feet=None) -> np.ndarray:
+        r0 = residuals(x, feet=feet)
+        J = np.zeros((n_res, pk.size))
+        for j in range(pk.n_global):
+            h = 1.5e-8 * max(1.0, abs(x[j]))
+            xp = x.copy()
+            xp[j] += h
+            J[:, j] = (residuals(xp, feet=feet) - r0) / h
+        for j in range(6):
+            idx = pk.n_global + 6 * np.arange(pk.n_views) + j
+            h = 1.5e-8 * np.maximum(1.0, np.abs(x[idx]))
+            xp = x.copy()
+            xp[idx] += h
+            dr = residuals(xp, feet=feet) - r0
+            for v in range(pk.n_views):
+                a, b = row_start[v], row_start[v + 1]
+                J[a:b, idx[v]] = dr[a:b] / h[v]
+        return J
+
+    it = [0]
+
+    def callback(intermediate_result) -> None:
+        it[0] += 1
+        rms = float(np.sqrt(2 * intermediate_result.cost / n_res))
+        history.append(rms)
+        if progress is not None:
+            progress(it[0], rms)
+
+    res = None
+    for outer in range(options.outer_iterations):
+        # The first round converges from the initial guess with plain least squares (fast); later
+        # rounds, started near the optimum, apply the robust loss.
+        loss = "linear" if outer == 0 and options.outer_iterations > 1 else options.loss
+        res = least_squares(
+            residuals, x, jac=jacobian, method="trf", tr_solver="exact", loss=loss,
+            f_scale=options.f_scale_px, x_scale="jac", max_nfev=options.max_nfev, kwargs={"feet": feet},
+            callback=callback,
+        )
+        step = np.abs(res.x - x).max()
+        x = res.x
+        cam, ps = pk.unpack(x, camera)
+        if cam.fx <= 0 or cam.fy <= 0 or any(t[2] <= 0 for _, t in ps):
+            raise ConvergenceError("the refinement left the physical range (focal length or depth <= 0)",
+                                   advice="check that the views are of the whole pattern and correctly detected")
+        feet = _feet(cam, ps, target, observations)
+        if step < 1e-10:
+            break
+    r, detail = residuals(x, feet=feet, per_view=True)
+    cam, ps = pk.unpack(x, camera)
+    view_rms = np.array([np.sqrt(np.mean(np.r_[d[0].ravel() ** 2, d[2] ** 2])) for d in detail])
+    std = _standard_deviations(res, pk, n_res, r)
+    return RefineResult(camera=cam, poses=ps, rms_px=float(np.sqrt(np.mean(r**2))), view_rms_px=view_rms,
+                        std=std, rms_history=history, residuals=detail)
+
+
+def _standard_deviations(res, pk: _Packing, n_res: int, r: np.ndarray) -> dict[str, float]:
+    """One-sigma standard deviations of the global parameters from the Gauss-Newton covariance
+    ``sigma^2 (J^T J)^-1`` at the solution, with ``sigma^2 = |r|^2 / (m - n)``."""
+    J = np.asarray(res.jac)
+    JtJ = J.T @ J
+    dof = max(1, n_res - pk.size)
+    sigma2 = float(r @ r) / dof
+    try:
+        cov = np.linalg.pinv(JtJ) * sigma2
+    except np.linalg.LinAlgError:  # pragma: no cover
+        return {}
+    names = pk.intr_names + pk.dist_names
+    return {n: float(np.sqrt(max(cov[i, i], 0.0))) for i, n in enumerate(names)}
