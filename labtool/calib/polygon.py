@@ -97,7 +97,9 @@ def linear_polygon_calibration(
         l = g.normalise_line(cp.vanishing_line)
         dist_px = abs(l[2]) / T[0, 0]  # distance of the vanishing line from the image centre
         if dist_px > FRONTO_PARALLEL_DIAGONALS * diag:
-            reports.append(ViewReport(view.name, False, "near fronto-parallel: tilt the pattern 20-60 degrees"))
+            reports.append(
+                ViewReport(view.name, False, "near fronto-parallel: tilt the pattern 20-60 degrees")
+            )
             continue
         rows.append(g.circular_point_rows(cp.m_J))
         reports.append(ViewReport(view.name, True))
@@ -159,7 +161,9 @@ class CalibrationResult:
             "K_linear": self.K_linear.tolist(),
             "views": [v.to_dict() for v in self.views],
             "poses": [
-                None if p is None else {"rvec": g.rvec_from_R(p[0]).tolist(), "t_mm": np.asarray(p[1]).tolist()}
+                None
+                if p is None
+                else {"rvec": g.rvec_from_R(p[0]).tolist(), "t_mm": np.asarray(p[1]).tolist()}
                 for p in self.poses
             ],
             "rms_history": self.rms_history,
@@ -218,18 +222,26 @@ def calibrate_polygon(
         return CalibrationResult(cam0, K_lin, float("nan"), {}, reports, poses_all, [], [None] * len(views))
     residuals_all: list = [None] * len(views)
     while True:
-        obs = [TargetObservation(np.asarray(views[i].vertices, float), list(views[i].edge_points)
-                                 or [np.zeros((0, 2))] * n) for i in used]
+        obs = [
+            TargetObservation(
+                np.asarray(views[i].vertices, float), list(views[i].edge_points) or [np.zeros((0, 2))] * n
+            )
+            for i in used
+        ]
         res = refine_planar(cam0, [poses_all[i] for i in used], target, obs, options, progress=progress)
         med = float(np.median(res.view_rms_px))
         worst = int(np.argmax(res.view_rms_px))
         limit = max(outlier_factor * med, 0.3)
-        if res.view_rms_px[worst] > limit and len(used) > min_views(zero_skew=options.fix_skew, square_pixels=False):
+        if res.view_rms_px[worst] > limit and len(used) > min_views(
+            zero_skew=options.fix_skew, square_pixels=False
+        ):
             i = used.pop(worst)
             reports[i].used = False
             reports[i].rms_px = float(res.view_rms_px[worst])
-            reports[i].reason = (f"residual {res.view_rms_px[worst]:.2f} px is over {outlier_factor:g}x the median "
-                                 f"{med:.2f} px: the pattern moved, bent or was misdetected")
+            reports[i].reason = (
+                f"residual {res.view_rms_px[worst]:.2f} px is over {outlier_factor:g}x the median "
+                f"{med:.2f} px: the pattern moved, bent or was misdetected"
+            )
             poses_all[i] = None
             continue
         break
@@ -238,4 +250,6 @@ def calibrate_polygon(
         reports[i].rms_px = float(res.view_rms_px[k])
         reports[i].n_points = int(2 * len(views[i].vertices) + len(res.residuals[k][2]))
         residuals_all[i] = res.residuals[k]
-    return CalibrationResult(res.camera, K_lin, res.rms_px, res.std, reports, poses_all, res.rms_history, residuals_all)
+    return CalibrationResult(
+        res.camera, K_lin, res.rms_px, res.std, reports, poses_all, res.rms_history, residuals_all
+    )

@@ -109,7 +109,9 @@ class _Packing:
 
     def __init__(self, options: RefineOptions, n_views: int):
         self.intr_names = ["fx", "fy", "cx", "cy"] + ([] if options.fix_skew else ["skew"])
-        self.dist_names = ["k1", "k2"] + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
+        self.dist_names = (
+            ["k1", "k2"] + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
+        )
         self.n_global = len(self.intr_names) + len(self.dist_names)
         self.n_views = n_views
         self.size = self.n_global + 6 * n_views
@@ -124,7 +126,9 @@ class _Packing:
             x.extend(t)
         return np.asarray(x, float)
 
-    def unpack(self, x: np.ndarray, base: CameraModel) -> tuple[CameraModel, list[tuple[np.ndarray, np.ndarray]]]:
+    def unpack(
+        self, x: np.ndarray, base: CameraModel
+    ) -> tuple[CameraModel, list[tuple[np.ndarray, np.ndarray]]]:
         ni = len(self.intr_names)
         fx, fy, cx, cy = x[:4]
         skew = x[4] if ni == 5 else 0.0
@@ -261,16 +265,26 @@ def refine_planar(
         # rounds, started near the optimum, apply the robust loss.
         loss = "linear" if outer == 0 and options.outer_iterations > 1 else options.loss
         res = least_squares(
-            residuals, x, jac=jacobian, method="trf", tr_solver="exact", loss=loss,
-            f_scale=options.f_scale_px, x_scale="jac", max_nfev=options.max_nfev, kwargs={"feet": feet},
+            residuals,
+            x,
+            jac=jacobian,
+            method="trf",
+            tr_solver="exact",
+            loss=loss,
+            f_scale=options.f_scale_px,
+            x_scale="jac",
+            max_nfev=options.max_nfev,
+            kwargs={"feet": feet},
             callback=callback,
         )
         step = np.abs(res.x - x).max()
         x = res.x
         cam, ps = pk.unpack(x, camera)
         if cam.fx <= 0 or cam.fy <= 0 or any(t[2] <= 0 for _, t in ps):
-            raise ConvergenceError("the refinement left the physical range (focal length or depth <= 0)",
-                                   advice="check that the views are of the whole pattern and correctly detected")
+            raise ConvergenceError(
+                "the refinement left the physical range (focal length or depth <= 0)",
+                advice="check that the views are of the whole pattern and correctly detected",
+            )
         feet = _feet(cam, ps, target, observations)
         if step < 1e-10:
             break
@@ -278,8 +292,15 @@ def refine_planar(
     cam, ps = pk.unpack(x, camera)
     view_rms = np.array([np.sqrt(np.mean(np.r_[d[0].ravel() ** 2, d[2] ** 2])) for d in detail])
     std = _standard_deviations(res, pk, n_res, r)
-    return RefineResult(camera=cam, poses=ps, rms_px=float(np.sqrt(np.mean(r**2))), view_rms_px=view_rms,
-                        std=std, rms_history=history, residuals=detail)
+    return RefineResult(
+        camera=cam,
+        poses=ps,
+        rms_px=float(np.sqrt(np.mean(r**2))),
+        view_rms_px=view_rms,
+        std=std,
+        rms_history=history,
+        residuals=detail,
+    )
 
 
 def _standard_deviations(res, pk: _Packing, n_res: int, r: np.ndarray) -> dict[str, float]:

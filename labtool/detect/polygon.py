@@ -100,7 +100,7 @@ def detect_polygon(
         contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
         for c in contours:
             area = cv2.contourArea(c)
-            if area < 100:
+            if area < 100 or area > 0.5 * h * w:
                 continue
             pts = c[:, 0, :].astype(np.float64)
             hull = cv2.convexHull(c)
@@ -113,32 +113,40 @@ def detect_polygon(
                 or pts[:, 0].max() > w - 1 - config.border_px
                 or pts[:, 1].max() > h - 1 - config.border_px
             )
-            if approx is None:
-                # Near-miss diagnostics: a big, mostly convex dark region with straight sides.
-                if solidity > 0.9 and area > 2000:
+            clean = approx is not None and not touches and _is_convex(approx) and solidity >= 0.97
+            if clean:
+                sides = np.linalg.norm(np.roll(approx, -1, axis=0) - approx, axis=1)
+                if sides.min() < config.min_side_px:
+                    small_reason = (
+                        f"the pattern is too small in the image (shortest side {sides.min():.0f} px, "
+                        f"need {config.min_side_px:.0f} px): move closer"
+                    )
+                    continue
+            else:
+                # Diagnostics only for pattern-like regions: ink on paper.
+                n = config.n_sides
+                area_min = n / 4 / np.tan(np.pi / n) * config.min_side_px**2  # regular n-gon
+                perimeter = cv2.arcLength(c, True)
+                round_ = 4 * np.pi * area / max(perimeter, 1e-9) ** 2 > 0.75
+                if (
+                    area < area_min
+                    and round_
+                    and not touches
+                    and solidity > 0.85
+                    and _on_paper(grey, c, lo, hi)
+                ):
+                    small_reason = (
+                        f"the pattern is too small in the image ({area:.0f} px area, need about "
+                        f"{area_min:.0f} px): move closer"
+                    )
+                elif area > 800 and solidity > 0.6 and _on_paper(grey, c, lo, hi):
                     if touches:
                         cut_reason = "the pattern is cut by the image border"
-                    elif solidity < 0.985 or _n_corners(c) not in (config.n_sides,):
+                    else:
                         occluded_reason = (
-                            f"a dark region with {_n_corners(c)} corners instead of "
-                            f"{config.n_sides}: the pattern is occluded or not fully visible"
+                            f"a dark region on the sheet with {_n_corners(c)} corners instead of "
+                            f"{config.n_sides} and a notched outline: the pattern is occluded"
                         )
-                continue
-            if touches:
-                cut_reason = "the pattern is cut by the image border"
-                continue
-            if not _is_convex(approx):
-                occluded_reason = "the polygon is not convex: the pattern is occluded"
-                continue
-            sides = np.linalg.norm(np.roll(approx, -1, axis=0) - approx, axis=1)
-            if sides.min() < config.min_side_px:
-                small_reason = (
-                    f"the pattern is too small in the image (shortest side {sides.min():.0f} px, "
-                    f"need {config.min_side_px:.0f} px): move closer"
-                )
-                continue
-            if solidity < 0.97:
-                occluded_reason = "the polygon's outline is notched: the pattern is occluded"
                 continue
             if best is None or area > best[0]:
                 best = (area, _corners_from_contour(pts, approx))
@@ -146,10 +154,29 @@ def detect_polygon(
             break
     if best is None:
         reason = (
-            cut_reason or occluded_reason or small_reason or f"no {config.n_sides}-sided dark polygon found"
+            small_reason or occluded_reason or cut_reason or f"no {config.n_sides}-sided dark polygon found"
         )
         return PolygonDetection(False, reason)
     return refine_polygon(grey, best[1], config)
+
+
+def _on_paper(grey: np.ndarray, contour: np.ndarray, lo: float, hi: float) -> bool:
+    """True if the region inside ``contour`` is ink-dark and a 4-px ring around it is bright
+    (printed paper), as for the pattern and unlike most background clutter."""
+    import cv2
+
+    x, y, w, h = cv2.boundingRect(contour)
+    pad = 6
+    x0, y0 = max(0, x - pad), max(0, y - pad)
+    x1, y1 = min(grey.shape[1], x + w + pad), min(grey.shape[0], y + h + pad)
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.drawContours(mask, [contour - np.array([x0, y0])], -1, 1, thickness=-1)
+    ring = cv2.dilate(mask, np.ones((9, 9), np.uint8)) & (1 - mask)
+    inner = cv2.erode(mask, np.ones((5, 5), np.uint8))
+    crop = grey[y0:y1, x0:x1]
+    if inner.sum() == 0 or ring.sum() == 0:
+        return False
+    return bool(np.median(crop[ring > 0]) - np.median(crop[inner > 0]) > 0.5 * (hi - lo))
 
 
 def _approx_polygon(contour: np.ndarray, n: int) -> np.ndarray | None:

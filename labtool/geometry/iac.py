@@ -71,7 +71,8 @@ class IACSolution:
     gap: float
 
 
-def solve_iac(rows: np.ndarray, *, zero_skew: bool = False, square_pixels: bool = False) -> IACSolution:
+def solve_iac(rows: np.ndarray, *, zero_skew: bool = False, square_pixels: bool = False,
+              centred: bool = False) -> IACSolution:
     """Solve ``A theta = 0`` for the IAC by SVD (book 3.2.5 step 5).
 
     Parameters
@@ -79,12 +80,19 @@ def solve_iac(rows: np.ndarray, *, zero_skew: bool = False, square_pixels: bool 
     rows: (M, 6) stacked constraint rows (``circular_point_rows`` or orthogonality rows).
     zero_skew: impose ``s = 0``, i.e. ``t12 = 0`` (drops that column; 4 unknowns).
     square_pixels: impose ``s = 0`` and ``fx = fy``, i.e. ``t12 = 0, t11 = t22`` (3 unknowns).
+    centred: the image coordinates are centred on the (known) principal point and ``s = 0``, so
+        ``Theta = diag(1/fu^2, 1/fv^2, 1)`` up to scale (book model 2.2; 2 degrees of freedom,
+        one view suffices).
 
     Raises :class:`DegenerateInputError` when there are fewer independent rows than unknowns
     or the solution is not positive definite.
     """
     A = np.asarray(rows, float)
-    if square_pixels:
+    if centred:
+        B = A[:, [0, 2, 5]]
+        expand = np.zeros((6, 3))
+        expand[0, 0] = expand[2, 1] = expand[5, 2] = 1.0
+    elif square_pixels:
         B = np.column_stack([A[:, 0] + A[:, 2], A[:, 3], A[:, 4], A[:, 5]])
         expand = np.array(
             [[1, 0, 0, 0], [0, 0, 0, 0], [1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], float

@@ -6,7 +6,7 @@ the ``sim`` device backends all render through this package.
     >>> from labtool.sim import render, target_scene            # doctest: +SKIP
 """
 
-from .render import Frame, FrameTruth, RenderSettings, camera_rays, render, render_radiance
+from .render import Frame, FrameTruth, RenderSettings, camera_rays, render, render_exposures, render_radiance
 from .scene import (
     Disc,
     FlatPolygon,
@@ -37,6 +37,7 @@ __all__ = [
     "layout_reflectance",
     "random_target_pose",
     "render",
+    "render_exposures",
     "render_radiance",
     "target_scene",
 ]

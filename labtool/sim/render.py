@@ -1,7 +1,8 @@
 """Rendering camera frames of a :class:`Scene`: supersampling, optical blur, noise, ground truth.
 
-Each pixel is sampled on a regular ``ss x ss`` grid of sub-pixel positions (pixel centres at
-integer coordinates, so sub-sample ``i`` of pixel ``u`` sits at ``u - 0.5 + (i + 0.5) / ss``).
+Each pixel is sampled at ``ss x ss`` sub-pixel positions on a shifted grid (see
+:func:`_subsample_offsets`; pixel centres at integer coordinates), adaptively: one ray per pixel
+first, all sub-samples where the pixel's neighbourhood shows an edge.
 The optical blur (Gaussian, ``blur_px`` standard deviation in output pixels) is applied to the
 supersampled radiance, which is then box-averaged to pixels (the sensor integrates over its
 area), scaled by ``exposure``, given Gaussian noise of ``noise_grey`` grey levels, and quantised.
@@ -125,9 +126,16 @@ def _newton_step(xy: np.ndarray, xd: np.ndarray, dist: np.ndarray) -> np.ndarray
 
 
 def _subsample_offsets(ss: int) -> np.ndarray:
-    """Sub-sample positions (ss*ss, 2) relative to the pixel centre, row-major (dv outer)."""
-    o = (np.arange(ss) + 0.5) / ss - 0.5
-    dv, du = np.meshgrid(o, o, indexing="ij")
+    """Sub-sample positions (ss*ss, 2) relative to the pixel centre, row-major (dv outer).
+
+    A shifted ("n-rooks") grid: sample (i, j) sits at ``(i + (j + 0.5)/ss) / ss - 0.5`` across and
+    ``(j + (i + 0.5)/ss) / ss - 0.5`` down, so the ss*ss samples take ss*ss distinct x and y
+    values. A regular grid would quantise the position of an axis-aligned edge to 1/ss px; this
+    one quantises it to 1/ss^2 px (at most 1/32 px of error for ss = 4), with the same strata.
+    """
+    j, i = np.meshgrid(np.arange(ss), np.arange(ss), indexing="ij")
+    du = (i + (j + 0.5) / ss) / ss - 0.5
+    dv = (j + (i + 0.5) / ss) / ss - 0.5
     return np.c_[du.ravel(), dv.ravel()]
 
 
@@ -272,6 +280,41 @@ def expose(
     return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
 
 
+def render_exposures(
+    scene: Scene,
+    camera: CameraModel,
+    R_cam_world: np.ndarray,
+    t_cam_world: np.ndarray,
+    settings: list[RenderSettings],
+    rng: np.random.Generator,
+) -> list[Frame]:
+    """Render one pose once and expose it under several blur/noise ``settings`` (same
+    ``supersample``); cheaper than :func:`render` per setting, and the frames share their truth."""
+    ss = settings[0].supersample
+    if any(st.supersample != ss for st in settings):
+        raise ValueError("all settings must share one supersample factor")
+    R = np.asarray(R_cam_world, float)
+    t = np.asarray(t_cam_world, float)
+    radiance = render_radiance(scene, camera, R, t, ss)
+    truth = _truth(scene, camera, R, t, settings[0])
+    return [Frame(expose(radiance, ss, st, rng), truth) for st in settings]
+
+
+def _truth(
+    scene: Scene, camera: CameraModel, R: np.ndarray, t: np.ndarray, settings: RenderSettings
+) -> FrameTruth:
+    truth = FrameTruth(camera=camera, R_cam_world=R, t_cam_world=t, settings=settings)
+    for obj in scene.objects:
+        R_co = R @ obj.R_world_obj
+        t_co = R @ obj.t_world_obj + t
+        truth.poses[obj.name] = (R_co, t_co)
+        if isinstance(obj, PrintedSheet) and obj.layout is not None:
+            for key, pts in obj.layout.features.items():
+                P = np.c_[pts, np.zeros(len(pts))]
+                truth.features[f"{obj.name}/{key}"] = camera.project(P, R_co, t_co)
+    return truth
+
+
 def render(
     scene: Scene,
     camera: CameraModel,
@@ -296,13 +339,4 @@ def render(
     t = np.asarray(t_cam_world, float)
     radiance = render_radiance(scene, camera, R, t, settings.supersample)
     image = expose(radiance, settings.supersample, settings, rng)
-    truth = FrameTruth(camera=camera, R_cam_world=R, t_cam_world=t, settings=settings)
-    for obj in scene.objects:
-        R_co = R @ obj.R_world_obj
-        t_co = R @ obj.t_world_obj + t
-        truth.poses[obj.name] = (R_co, t_co)
-        if isinstance(obj, PrintedSheet) and obj.layout is not None:
-            for key, pts in obj.layout.features.items():
-                P = np.c_[pts, np.zeros(len(pts))]
-                truth.features[f"{obj.name}/{key}"] = camera.project(P, R_co, t_co)
-    return Frame(image=image, truth=truth)
+    return Frame(image=image, truth=_truth(scene, camera, R, t, settings))

@@ -52,11 +52,18 @@ def random_target_pose(
     w, h = camera.image_size
     f = 0.5 * (camera.fx + camera.fy)
     P = np.c_[feature_points_mm, np.zeros(len(feature_points_mm))]
+    reach = sampling.margin_px + sampling.image_radius_px[0] * 0.6
+    if 2 * reach >= min(w, h):
+        raise InputError(
+            f"a target of {sampling.image_radius_px[0]:g} px does not fit a {w}x{h} image",
+            advice="lower ViewSampling.image_radius_px",
+        )
     for _ in range(max_tries):
         tilt = np.deg2rad(rng.uniform(*sampling.tilt_deg))
         phi = rng.uniform(0, 2 * np.pi)
         roll = rng.uniform(0, 2 * np.pi)
         r_px = rng.uniform(*sampling.image_radius_px)
+        r_px = min(r_px, (min(w, h) / 2 - sampling.margin_px) / 0.6 - 1)
         u = rng.uniform(sampling.margin_px + r_px * 0.6, w - sampling.margin_px - r_px * 0.6)
         v = rng.uniform(sampling.margin_px + r_px * 0.6, h - sampling.margin_px - r_px * 0.6)
         depth = f * radius_mm / r_px
