@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import geometry as g
-from ..models.camera import CameraModel
 from ..errors import DegenerateInputError
+from ..models.camera import CameraModel
 from .views import PolygonView, ViewReport
 
 # Views whose vanishing line passes farther than this many image diagonals from the image

@@ -67,9 +67,8 @@ def test_linear_solution_alone_on_undistorted_renders(undistorted_views):
     result = _calibrate(undistorted_views.frames, refine=False)
     K, Kt = result.K_linear, undistorted_views.camera.K
     rel = np.abs(np.array([K[0, 0] / Kt[0, 0], K[1, 1] / Kt[1, 1]]) - 1)
-    print(
-        f"linear: fx {rel[0] * 100:.3f} %, fy {rel[1] * 100:.3f} %, pp {np.hypot(*(K[:2, 2] - Kt[:2, 2])):.2f} px"
-    )
+    pp = np.hypot(*(K[:2, 2] - Kt[:2, 2]))
+    print(f"linear: fx {rel[0] * 100:.3f} %, fy {rel[1] * 100:.3f} %, pp {pp:.2f} px")
     assert np.all(rel < TOL["linear_focal_rel"])
     assert np.hypot(*(K[:2, 2] - Kt[:2, 2])) < 0.01 * Kt[0, 0]
 
