@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import geometry as g
+from .._checks import check_shape
 from ..errors import DegenerateInputError
 from ..models.camera import CameraModel
 from .views import PolygonView, ViewReport
@@ -53,6 +54,7 @@ def polygon_circular_points(vertices: np.ndarray) -> CircularPoints:
     Raises :class:`DegenerateInputError` if the vanishing line meets the ellipse in real points
     (impossible without noise: a misdetection) or the vertices do not lie on an ellipse.
     """
+    check_shape(vertices, ("N", 2), "vertices")
     V = np.asarray(vertices, float)
     m = len(V)
     if m < 6 or m % 2:

@@ -37,12 +37,13 @@ def normalise_conic(E: np.ndarray) -> np.ndarray:
 def is_ellipse(E: np.ndarray) -> bool:
     """True if ``E`` is a real, non-degenerate ellipse (``det`` of the 2x2 block > 0, real points)."""
     E = np.asarray(E, float)
+    check_shape(E, (3, 3), "E")
     if E[0, 0] * E[1, 1] - E[0, 1] ** 2 <= 0:
         return False
     # Real ellipse: the centre lies inside, i.e. sign(E(centre)) opposite to sign(a).
     centre = ellipse_centre(E)
     m = np.array([centre[0], centre[1], 1.0])
-    return float(m @ E @ m) * E[0, 0] < 0
+    return bool(float(m @ E @ m) * E[0, 0] < 0)
 
 
 def fit_conic(points: np.ndarray, *, normalise: bool = True) -> np.ndarray:
@@ -68,7 +69,7 @@ def fit_conic(points: np.ndarray, *, normalise: bool = True) -> np.ndarray:
     p = points @ T[:2, :2].T + T[:2, 2]
     u, v = p[:, 0], p[:, 1]
     A = np.column_stack([u * u, v * v, np.ones_like(u), 2 * u * v, 2 * u, 2 * v])
-    _, _, vt = np.linalg.svd(A, full_matrices=False)
+    _, _, vt = np.linalg.svd(A, full_matrices=True)  # full: with 5 points the null vector is vt[5]
     En = conic_from_coefficients(*vt[-1])
     return normalise_conic(T.T @ En @ T)
 
@@ -83,6 +84,7 @@ def fit_ellipse(points: np.ndarray) -> np.ndarray:
 
 def ellipse_centre(E: np.ndarray) -> np.ndarray:
     """Centre (2,) of a central conic: the pole of the line at infinity, ``E^-1 (0, 0, 1)``."""
+    check_shape(E, (3, 3), "E")
     c = np.linalg.solve(np.asarray(E, float), [0.0, 0.0, 1.0])
     return c[:2] / c[2]
 
@@ -123,12 +125,16 @@ def sample_ellipse(E: np.ndarray, angles: np.ndarray) -> np.ndarray:
 
 def transform_conic(E: np.ndarray, H: np.ndarray) -> np.ndarray:
     """Image of conic ``E`` under the point homography ``H`` (x' = H x): ``H^-T E H^-1``."""
+    check_shape(E, (3, 3), "E")
+    check_shape(H, (3, 3), "H")
     Hi = np.linalg.inv(H)
     return normalise_conic(Hi.T @ E @ Hi)
 
 
 def sampson_distance(E: np.ndarray, points: np.ndarray) -> np.ndarray:
     """First-order geometric distance (N,) of ``points`` (N, 2) to the conic ``E``, in pixels."""
+    check_shape(E, (3, 3), "E")
+    check_shape(points, ("N", 2), "points")
     m = np.c_[points, np.ones(len(points))]
     Em = m @ E
     alg = np.einsum("ij,ij->i", Em, m)
@@ -146,14 +152,21 @@ def intersect_line_conic(l: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, np.n
     norm, and the discriminant of the quadratic normalised to be scale-free. ``disc < 0`` means a
     complex-conjugate pair (``m2 = conj(m1)``), as for a vanishing line and the image of a circle.
     """
+    check_shape(l, (3,), "l")
+    check_shape(E, (3, 3), "E")
     l = np.asarray(l, float)
     E = np.asarray(E, float)
     _, _, vt = np.linalg.svd(l.reshape(1, 3))
-    p, q = vt[1], vt[2]
+    p0, q0 = vt[1], vt[2]
+    # Any orthonormal basis of the line works; pick the one whose leading coefficient is largest,
+    # so a basis point that happens to lie on the conic does not make the quadratic degenerate.
+    bases = [(p0, q0), (q0, p0), ((p0 + q0) / np.sqrt(2), (p0 - q0) / np.sqrt(2))]
+    p, q = max(bases, key=lambda b: abs(b[1] @ E @ b[1]))
     A, B, C = q @ E @ q, p @ E @ q, p @ E @ p
+    scale = abs(A) + abs(B) + abs(C)
+    if scale == 0 or abs(A) < 1e-14 * scale:
+        raise DegenerateInputError("the line lies on the conic (degenerate conic)")
     disc = (B * B - A * C) / (abs(B * B) + abs(A * C) + 1e-300)
-    if abs(A) < 1e-14 * (abs(B) + abs(C)):
-        raise DegenerateInputError("the line is tangent to the conic's asymptotic direction")
     root = np.sqrt(complex(B * B - A * C))
     taus = ((-B + root) / A, (-B - root) / A)
     out = []

@@ -36,8 +36,9 @@ def homography_dlt(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     A[1::2, 5] = 1
     A[1::2, 6:8] = -d[:, 1:] * s
     A[1::2, 8] = -d[:, 1]
-    _, sv, vt = np.linalg.svd(A)
-    if sv[-2] < 1e-12 * sv[0]:
+    _, sv, vt = np.linalg.svd(A, full_matrices=True)
+    sv = np.concatenate([sv, np.zeros(9 - len(sv))])  # 4 points: 8 rows for 9 unknowns
+    if sv[-2] < 1e-9 * sv[0]:
         raise DegenerateInputError("the correspondences are degenerate (collinear points?)")
     Hn = vt[-1].reshape(3, 3)
     H = np.linalg.inv(Td) @ Hn @ Ts
@@ -47,5 +48,6 @@ def homography_dlt(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Map Euclidean ``points`` (N, 2) by ``H`` (3, 3); returns (N, 2)."""
     check_shape(points, ("N", 2), "points")
+    check_shape(H, (3, 3), "H")
     p = points @ H[:, :2].T + H[:, 2]
     return p[:, :2] / p[:, 2:]

@@ -10,11 +10,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._checks import check_shape
 from ..errors import DegenerateInputError
 
 
 def v_row(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row ``v(a, b)`` (6,) with ``a^T Theta b = v(a, b) @ theta``. Works for complex input."""
+    check_shape(a, (3,), "a")
+    check_shape(b, (3,), "b")
     return np.array(
         [
             a[0] * b[0],
@@ -33,6 +36,7 @@ def circular_point_rows(m_J: np.ndarray) -> np.ndarray:
     ``m_J = x + j y`` (scaled to unit complex norm here) gives ``Re: v(x,x) - v(y,y)`` and
     ``Im: v(x,y)`` (plain transpose, not the conjugate transpose). Each row is scaled to unit norm.
     """
+    check_shape(m_J, (3,), "m_J")
     m = np.asarray(m_J, complex)
     m = m / np.linalg.norm(m)
     x, y = m.real, m.imag
@@ -42,12 +46,14 @@ def circular_point_rows(m_J: np.ndarray) -> np.ndarray:
 
 def theta_to_matrix(theta: np.ndarray) -> np.ndarray:
     """Symmetric 3x3 ``Theta`` from the 6-vector ``theta``."""
+    check_shape(theta, (6,), "theta")
     t11, t12, t22, t13, t23, t33 = theta
     return np.array([[t11, t12, t13], [t12, t22, t23], [t13, t23, t33]])
 
 
 def iac_from_K(K: np.ndarray) -> np.ndarray:
     """``Theta = K^-T K^-1`` scaled to unit Frobenius norm."""
+    check_shape(K, (3, 3), "K")
     Ki = np.linalg.inv(K)
     Theta = Ki.T @ Ki
     return Theta / np.linalg.norm(Theta)
@@ -87,6 +93,7 @@ def solve_iac(rows: np.ndarray, *, zero_skew: bool = False, square_pixels: bool 
     Raises :class:`DegenerateInputError` when there are fewer independent rows than unknowns
     or the solution is not positive definite.
     """
+    check_shape(rows, ("M", 6), "rows")
     A = np.asarray(rows, float)
     if centred:
         B = A[:, [0, 2, 5]]
@@ -141,6 +148,7 @@ def K_from_iac(Theta: np.ndarray) -> np.ndarray:
     ``Theta = L L^T`` (lower ``L``), ``U = L^T = K^-1`` up to scale, ``K = U^-1 / (U^-1)[2, 2]``.
     Raises :class:`DegenerateInputError` if ``Theta`` is not positive definite.
     """
+    check_shape(Theta, (3, 3), "Theta")
     Theta = np.asarray(Theta, float)
     if Theta[0, 0] < 0:
         Theta = -Theta
@@ -157,6 +165,7 @@ def K_from_iac(Theta: np.ndarray) -> np.ndarray:
 
 def K_from_iac_closed_form(Theta: np.ndarray) -> np.ndarray:
     """Zhang's closed-form extraction (spec 0.4) - a cross-check of :func:`K_from_iac`."""
+    check_shape(Theta, (3, 3), "Theta")
     B = np.asarray(Theta, float)
     if B[0, 0] < 0:
         B = -B

@@ -34,20 +34,26 @@ def fit_line(points: np.ndarray, weights: np.ndarray | None = None) -> np.ndarra
 
 def line_through(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Homogeneous line through two homogeneous points (3,), ``p x q`` (not normalised)."""
+    check_shape(p, (3,), "p")
+    check_shape(q, (3,), "q")
     return np.cross(p, q)
 
 
 def intersect_lines(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
     """Homogeneous intersection point of two lines (3,), ``l1 x l2`` (may be at infinity)."""
+    check_shape(l1, (3,), "l1")
+    check_shape(l2, (3,), "l2")
     return np.cross(l1, l2)
 
 
 def normalise_line(l: np.ndarray) -> np.ndarray:
     """Scale a line so that ``a^2 + b^2 = 1``."""
+    check_shape(l, (3,), "l")
     return np.asarray(l, float) / np.hypot(l[0], l[1])
 
 
 def point_line_distance(points: np.ndarray, l: np.ndarray) -> np.ndarray:
     """Signed distances (N,) of ``points`` (N, 2) to the line ``l`` (any scale), in pixels."""
+    check_shape(points, ("N", 2), "points")
     l = normalise_line(l)
     return points @ l[:2] + l[2]

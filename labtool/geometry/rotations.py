@@ -5,20 +5,25 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .._checks import check_shape
+
 
 def R_from_rvec(rvec: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) from a rotation vector (3,) (axis times angle, rad)."""
+    check_shape(rvec, (3,), "rvec")
     return Rotation.from_rotvec(np.asarray(rvec, float)).as_matrix()
 
 
 def rvec_from_R(R: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) from a rotation matrix. Uses scipy, which keeps tiny angles that
     ``cv2.Rodrigues`` rounds to zero (see notes/stack.md)."""
+    check_shape(R, (3, 3), "R")
     return Rotation.from_matrix(np.asarray(R, float)).as_rotvec()
 
 
 def nearest_rotation(M: np.ndarray) -> np.ndarray:
     """The rotation closest to ``M`` (3, 3) in Frobenius norm (SVD, det = +1)."""
+    check_shape(M, (3, 3), "M")
     U, _, Vt = np.linalg.svd(M)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt
@@ -39,6 +44,8 @@ def look_at(
     along world x when looking straight down; ``roll`` (rad) then rotates about the optical axis.
     Follows spec 0.7 of the static-calibration spec.
     """
+    check_shape(camera_centre, (3,), "camera_centre")
+    check_shape(target, (3,), "target")
     C = np.asarray(camera_centre, float)
     z = np.asarray(target, float) - C
     z /= np.linalg.norm(z)
@@ -54,6 +61,7 @@ def look_at(
 
 
 def angle_between_rotations(R1: np.ndarray, R2: np.ndarray) -> float:
-    """Angle (rad) of the relative rotation ``R1^T R2``."""
-    c = (np.trace(R1.T @ R2) - 1) / 2
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+    """Angle (rad) of the relative rotation ``R1^T R2`` (accurate near 0 and pi as well)."""
+    check_shape(R1, (3, 3), "R1")
+    check_shape(R2, (3, 3), "R2")
+    return float(np.linalg.norm(Rotation.from_matrix(R1.T @ R2).as_rotvec()))

@@ -10,9 +10,12 @@ from ..errors import DegenerateInputError
 
 def vanishing_point(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
     """Vanishing point (3,) of two imaged parallel lines, ``l1 x l2``, scaled to unit norm."""
-    q = np.cross(np.asarray(l1, float), np.asarray(l2, float))
+    check_shape(l1, (3,), "l1")
+    check_shape(l2, (3,), "l2")
+    l1, l2 = np.asarray(l1, float), np.asarray(l2, float)
+    q = np.cross(l1, l2)
     n = np.linalg.norm(q)
-    if n == 0:
+    if n <= 1e-12 * np.linalg.norm(l1) * np.linalg.norm(l2):
         raise DegenerateInputError("the two lines coincide: no vanishing point")
     return q / n
 

@@ -16,6 +16,7 @@ from ..errors import InputError
 
 def distort_normalised(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Apply Brown-Conrady distortion to normalised points ``xy`` (..., 2); returns (..., 2)."""
+    check_shape(xy, ("*", 2), "xy")
     k1, k2, p1, p2, k3 = _dist5(dist)
     x, y = xy[..., 0], xy[..., 1]
     r2 = x * x + y * y
@@ -31,6 +32,7 @@ def undistort_normalised(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 2
     Converges to machine precision in a few steps for lens distortion that keeps the mapping
     monotonic over the image; points where it does not converge come back as NaN.
     """
+    check_shape(xy_d, ("*", 2), "xy_d")
     k1, k2, p1, p2, k3 = _dist5(dist)
     xy_d = np.asarray(xy_d, float)
     if not np.any(_dist5(dist)):
