@@ -15,6 +15,7 @@ from ..errors import LabtoolError
 from .calibrate import calibrate_app
 from .devices import devices_app
 from .pattern import pattern_app
+from .run import register as register_run
 from .sim import sim_app
 
 app = typer.Typer(
@@ -28,6 +29,7 @@ app.add_typer(pattern_app, name="pattern")
 app.add_typer(calibrate_app, name="calibrate")
 app.add_typer(sim_app, name="sim")
 app.add_typer(devices_app, name="devices")
+register_run(app)
 
 
 def main() -> None:

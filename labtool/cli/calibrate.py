@@ -59,9 +59,9 @@ def dodecagon(
         refine=not linear_only,
         progress=progress,
     )
-    print_calibration(result)
+    data = result.to_dict()
+    print_calibration(data)
     if json_out is not None:
-        data = result.to_dict()
         data["files"] = [str(f) for f in files]
         for v, f in zip(data["views"], files, strict=True):
             v["file"] = str(f)

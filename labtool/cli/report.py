@@ -1,28 +1,32 @@
-"""Readable terminal tables of calibration results (rich)."""
+"""Readable terminal tables of calibration results (rich), from the JSON form of a result."""
 
 from __future__ import annotations
 
-import numpy as np
+import math
+from typing import Any
 
 
-def print_calibration(result) -> None:
-    """Print K, distortion with standard deviations, RMS and the view audit."""
+def print_calibration(data: dict[str, Any], console=None) -> None:
+    """Print K and distortion with standard deviations, the RMS and the view audit.
+
+    ``data`` is :meth:`labtool.calib.polygon.CalibrationResult.to_dict` (the ``--json`` schema).
+    """
     from rich.console import Console
     from rich.table import Table
 
-    con = Console()
-    cam = result.camera
-    K, d, s = cam.K, cam.dist, result.std
-    t = Table(title=f"camera ({result.method}, {cam.image_size[0]}x{cam.image_size[1]})", show_edge=False)
+    con = console or Console()
+    K, d, s = data["K"], data["dist"], data.get("std", {})
+    w, h = data["image_size"]
+    t = Table(title=f"camera ({data.get('method', '')}, {w}x{h})", show_edge=False)
     t.add_column("parameter")
     t.add_column("value", justify="right")
     t.add_column("std", justify="right")
     rows = [
-        ("fx", K[0, 0]),
-        ("fy", K[1, 1]),
-        ("cx", K[0, 2]),
-        ("cy", K[1, 2]),
-        ("skew", K[0, 1]),
+        ("fx", K[0][0]),
+        ("fy", K[1][1]),
+        ("cx", K[0][2]),
+        ("cy", K[1][2]),
+        ("skew", K[0][1]),
         ("k1", d[0]),
         ("k2", d[1]),
         ("p1", d[2]),
@@ -37,17 +41,21 @@ def print_calibration(result) -> None:
             "fixed" if std is None else f"{std:.2g}",
         )
     con.print(t)
-    rms = "n/a (linear solution)" if not np.isfinite(result.rms_px) else f"{result.rms_px:.4f} px"
-    con.print(f"RMS residual: {rms}")
+    rms = data.get("rms_px")
+    con.print(
+        "RMS residual: "
+        + ("n/a (linear solution)" if rms is None or not math.isfinite(rms) else f"{rms:.4f} px"),
+        highlight=False,
+    )
     v = Table(title="views", show_edge=False)
     for col in ("file", "used", "tilt", "rms px", "reason"):
         v.add_column(col)
-    for r in result.views:
+    for r in data.get("views", []):
         v.add_row(
-            r.name,
-            "yes" if r.used else "no",
-            "" if r.tilt_deg is None else f"{r.tilt_deg:.0f}",
-            "" if r.rms_px is None else f"{r.rms_px:.3f}",
-            r.reason,
+            str(r["file"]),
+            "yes" if r["used"] else "no",
+            "" if r.get("tilt_deg") is None else f"{r['tilt_deg']:.0f}",
+            "" if r.get("rms_px") is None else f"{r['rms_px']:.3f}",
+            r.get("reason", ""),
         )
     con.print(v)
