@@ -15,6 +15,7 @@ from ..errors import LabtoolError
 from .calibrate import calibrate_app
 from .devices import devices_app
 from .pattern import pattern_app
+from .review import register as register_review
 from .run import register as register_run
 from .sim import sim_app
 
@@ -30,6 +31,7 @@ app.add_typer(calibrate_app, name="calibrate")
 app.add_typer(sim_app, name="sim")
 app.add_typer(devices_app, name="devices")
 register_run(app)
+register_review(app)
 
 
 def main() -> None:
