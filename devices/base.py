@@ -16,11 +16,13 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, Self
+from typing import Any, Self
 
 import numpy as np
 
-from labtool.errors import DeviceError, LimitViolation, NotConnected, ShapeError
+from labtool.errors import DeviceError, NotConnected, ShapeError
+
+from .axes import AxisConfig, RigStatus, axis_named, check_feed, check_target
 
 
 class Device(ABC):
@@ -230,42 +232,6 @@ class Projector(Device):
 # Rig
 
 
-@dataclass(frozen=True)
-class AxisConfig:
-    """One rig axis.
-
-    name: the controller's axis letter (``"X"``, ``"Y"``, ``"Z"``).
-    kind: ``"rotary"`` (degrees) or ``"linear"`` (mm).
-    min, max: soft limits in the axis unit; no move outside is ever sent.
-    max_feed: the highest feed, units/min.
-    home: the axis position after homing.
-    role: how the simulated lab moves the target (``pan``, ``tilt``, ``roll``, ``x``, ``y``, ``z``).
-    resolution: commanded positions are rounded to this (the G-code has 3 decimals).
-    """
-
-    name: str
-    kind: Literal["rotary", "linear"]
-    min: float
-    max: float
-    max_feed: float
-    home: float = 0.0
-    role: str | None = None
-    resolution: float = 0.001
-
-    @property
-    def unit(self) -> str:
-        return "deg" if self.kind == "rotary" else "mm"
-
-
-@dataclass(frozen=True)
-class RigStatus:
-    """A controller status: ``state`` (GRBL's: Idle, Run, Hold:0, Alarm, Home, ...) and the
-    machine ``position`` per configured axis in axis units."""
-
-    state: str
-    position: dict[str, float]
-
-
 class Rig(Device):
     """A motorised turntable, gimbal or stage with 1 to 3 axes.
 
@@ -287,37 +253,17 @@ class Rig(Device):
 
     def axis(self, name: str) -> AxisConfig:
         """The configuration of axis ``name``; :class:`LimitViolation` for an unknown axis."""
-        for a in self.axes:
-            if a.name == name:
-                return a
-        raise LimitViolation(f"rig {self.name} has no axis {name!r} (axes: {[a.name for a in self.axes]})")
+        return axis_named(self.name, self.axes, name)
 
     def check_target(self, target: Mapping[str, float]) -> dict[str, float]:
-        """Validate an absolute target (axis units) against the soft limits without moving;
-        returns it rounded to each axis' resolution. Works on a closed rig (dry runs)."""
-        if not target:
-            raise LimitViolation(f"rig {self.name}: empty move")
-        out = {}
-        for name, value in target.items():
-            ax = self.axis(name)
-            v = float(value)
-            if not np.isfinite(v) or not ax.min <= v <= ax.max:
-                raise LimitViolation(
-                    f"rig {self.name}: {name} = {v:g} {ax.unit} is outside the soft limits "
-                    f"[{ax.min:g}, {ax.max:g}] {ax.unit}; nothing was sent"
-                )
-            out[name] = round(round(v / ax.resolution) * ax.resolution, 9)
-        return out
+        """Validate an absolute target (axis units) against the soft limits without moving; returns
+        it rounded to each axis' resolution. Works on a closed rig (dry runs). See
+        :func:`devices.axes.check_target`."""
+        return check_target(self.name, self.axes, target)
 
     def check_feed(self, target: Mapping[str, float], feed: float | None) -> float | None:
-        """The feed (units/min) for a move of the ``target`` axes: ``None`` = the rapid rate;
-        :class:`LimitViolation` above the smallest ``max_feed`` of the moved axes."""
-        if feed is None:
-            return None
-        top = min(self.axis(n).max_feed for n in target)
-        if not 0 < feed <= top:
-            raise LimitViolation(f"rig {self.name}: feed {feed:g}/min is outside (0, {top:g}]; nothing was sent")
-        return float(feed)
+        """The feed (units/min) for a move of the ``target`` axes (see :func:`devices.axes.check_feed`)."""
+        return check_feed(self.name, self.axes, target, feed)
 
     def home(self, timeout_s: float | None = None) -> dict[str, float]:
         """Run the homing cycle; returns the position after homing (axis units)."""
@@ -346,8 +292,10 @@ class Rig(Device):
     ) -> dict[str, float]:
         """Move by ``delta`` relative to the reported position; the resulting absolute target is
         checked against the limits (and commanded as an absolute move)."""
+        names = [self.axis(k).name for k in delta]  # unknown axes: LimitViolation
         pos = self.position()
-        return self.move_to({k: pos[k] + float(v) for k, v in delta.items()}, feed=feed, timeout_s=timeout_s)
+        target = {k: pos[k] + float(delta[k]) for k in names}
+        return self.move_to(target, feed=feed, timeout_s=timeout_s)
 
     def status(self) -> RigStatus:
         """The controller's state and position."""

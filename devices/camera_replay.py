@@ -63,7 +63,8 @@ def find_frames(path: Path) -> list[Path]:
         raise InputError(f"replay source {path} is not a folder")
     files = sorted((f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES), key=_natural_key)
     if not files:
-        raise InputError(f"replay source {folder} holds no images", advice=f"expected {sorted(IMAGE_SUFFIXES)}")
+        suffixes = ", ".join(sorted(IMAGE_SUFFIXES))
+        raise InputError(f"replay source {folder} holds no images", advice=f"expected {suffixes}")
     return files
 
 

@@ -5,6 +5,8 @@ attaches the ground truth: ``metadata["truth"]`` is the :class:`labtool.sim.Fram
 ``metadata["rig_axes"]`` the rig positions (axis units) and ``metadata["projector_frame"]`` the
 projector's frame counter at the snapshot. Exposure scales the image linearly (reference 10 ms),
 gain in dB; sensor noise is seeded per frame (``seed``, frame index), so runs are repeatable.
+Rendering is synchronous, so the grab timeout is not enforced; ``drop_frames``/:meth:`SimCamera.drop_next`
+inject timeouts.
 """
 
 from __future__ import annotations
@@ -33,6 +35,11 @@ class SimCamera(Camera):
         callers' error handling.
     """
 
+    #: The noise of frame ``k`` depends only on ``(seed, k)``: a caller that resumes an
+    #: interrupted capture may set ``frames_grabbed`` to the next frame's index to reproduce
+    #: an uninterrupted run exactly (the recipe engine does; real cameras lack this flag).
+    deterministic_noise = True
+
     def __init__(
         self,
         lab: SimLab,
@@ -51,6 +58,10 @@ class SimCamera(Camera):
         self.seed = seed
         self.drop_frames = set(drop_frames)
         self._attempts = 0
+
+    def drop_next(self, count: int = 1) -> None:
+        """Make the next ``count`` grabs time out (fault injection)."""
+        self.drop_frames.update(range(self._attempts, self._attempts + count))
 
     def _do_open(self) -> None:
         pass

@@ -21,7 +21,12 @@ class FileProjector(Projector):
     """Writes shown frames into ``folder`` (created on open) at ``resolution`` ``(width, height)``."""
 
     def __init__(
-        self, folder: str | Path, resolution: tuple[int, int], *, name: str | None = None, settle_s: float = 0.0
+        self,
+        folder: str | Path,
+        resolution: tuple[int, int],
+        *,
+        name: str | None = None,
+        settle_s: float = 0.0,
     ) -> None:
         super().__init__(name or f"file:{folder}", settle_s=settle_s)
         self.folder = Path(folder).expanduser()

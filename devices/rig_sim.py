@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from .base import AxisConfig
+from .axes import AxisConfig
 from .grbl.emulator import Fault, GrblEmulator
 from .grbl.machine import MachineAxis
 from .grbl.rig import GrblRig

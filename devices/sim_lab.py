@@ -29,7 +29,7 @@ from labtool.sim.scene import Projector as ProjectorLight
 ROLES = ("pan", "tilt", "roll", "x", "y", "z")
 
 
-def _rot(axis: int, angle_rad: float) -> np.ndarray:
+def axis_rotation(axis: int, angle_rad: float) -> np.ndarray:
     """The right-handed rotation by ``angle_rad`` about coordinate axis 0 (x), 1 (y) or 2 (z)."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     i, j = (axis + 1) % 3, (axis + 2) % 3  # cyclic order: (y, z), (z, x), (x, y)
@@ -43,9 +43,9 @@ def stage_pose(axes: Mapping[str, float], roles: Mapping[str, str]) -> tuple[np.
     roles are ``roles`` (axis letter -> one of :data:`ROLES`); missing axes count as 0."""
     by_role = {role: float(axes.get(name, 0.0)) for name, role in roles.items()}
     R = (
-        _rot(1, np.deg2rad(by_role.get("pan", 0.0)))
-        @ _rot(0, np.deg2rad(by_role.get("tilt", 0.0)))
-        @ _rot(2, np.deg2rad(by_role.get("roll", 0.0)))
+        axis_rotation(1, np.deg2rad(by_role.get("pan", 0.0)))
+        @ axis_rotation(0, np.deg2rad(by_role.get("tilt", 0.0)))
+        @ axis_rotation(2, np.deg2rad(by_role.get("roll", 0.0)))
     )
     t = np.array([by_role.get(k, 0.0) for k in ("x", "y", "z")])
     return R, t

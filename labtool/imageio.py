@@ -78,6 +78,7 @@ def write_image_atomic(path: str | Path, image: np.ndarray) -> Path:
             f.write(buf.tobytes())
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -17,6 +17,7 @@ always precedes the status report, so it is drained). Unsolicited ``ALARM:N`` li
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections import deque
@@ -107,14 +108,17 @@ class GrblConnection:
         """Close the port (idempotent)."""
         s, self._serial = self._serial, None
         if s is not None:
-            try:
+            with contextlib.suppress(serial.SerialException, OSError):
                 s.close()
-            except (serial.SerialException, OSError):
-                pass
 
     # -- transactions -----------------------------------------------------------------------
     def command(
-        self, line: str, *, timeout_s: float | None = None, retry_safe: bool = True, abort: Abort | None = None
+        self,
+        line: str,
+        *,
+        timeout_s: float | None = None,
+        retry_safe: bool = True,
+        abort: Abort | None = None,
     ) -> None:
         """Send a line command and wait for its ``ok``.
 
@@ -135,7 +139,7 @@ class GrblConnection:
                 except _NoReply as exc:
                     self.note(f"{line!r}: {exc.why} (attempt {attempt + 1} of {attempts})")
                     if abort is not None and abort():
-                        raise Cancelled(f"rig on {self.port}: stopped while waiting for the reply to {line!r}")
+                        raise Cancelled(f"rig on {self.port}: stopped before {line!r} was answered") from None
                     if attempt + 1 == attempts:
                         if exc.why == "timeout":
                             raise DeviceTimeout(

@@ -157,7 +157,7 @@ class GrblEmulator:
     # -- serving ----------------------------------------------------------------------------
     def _serve(self) -> None:
         buf = bytearray()
-        self._send(self.machine.banner())
+        self._send(self.machine.banner(), time.monotonic())
         while not self._stop.is_set():
             try:
                 ready, _, _ = select.select([self._master], [], [], 0.004)
@@ -177,14 +177,19 @@ class GrblEmulator:
                 elif len(buf) < 256:
                     buf.append(byte)
             with self._lock:
-                self._send(self.machine.tick(now))
+                self._send(self.machine.tick(now), now)
             if not self._fire_scheduled(now):
                 break
-            pos = self.machine.position(now)
-            if pos != self._last_pos and self.on_position is not None:
-                self.on_position(pos)
-            self._last_pos = pos
+            self._publish(now)
         self._close_fds()
+
+    def _publish(self, now: float) -> None:
+        """Tell ``on_position`` where the machine is; called before any reply goes out, so that
+        whoever reads the reply (e.g. "Idle" at the target) finds the simulated lab there too."""
+        pos = self.machine.position(now)
+        if pos != self._last_pos and self.on_position is not None:
+            self.on_position(pos)
+        self._last_pos = pos
 
     def _realtime(self, byte: int, now: float) -> None:
         with self._lock:
@@ -192,7 +197,7 @@ class GrblEmulator:
                 self.log.append((now, {0x18: "<soft-reset>"}.get(byte, chr(byte))))
             elif self._check_faults("?"):
                 return
-            self._send(self.machine.realtime(byte, now))
+            self._send(self.machine.realtime(byte, now), now)
 
     def _line(self, text: str, now: float) -> None:
         with self._lock:
@@ -204,7 +209,7 @@ class GrblEmulator:
                 for f in [f for f in self._faults if f.kind in ("alarm", "disconnect")]:
                     if f.matches(text):
                         self._scheduled.append((now + 0.5 * self.machine.time_to_idle(now), f.kind))
-            self._send(out)
+            self._send(out, now)
 
     def _check_faults(self, command: str) -> bool:
         """Count ``command`` against the drop/garble faults; True if a status report is dropped."""
@@ -230,10 +235,12 @@ class GrblEmulator:
                     self.log.append((now, "<disconnect>"))
                     return False
                 self.log.append((now, "<hard-limit>"))
-                self._send(self.machine.trip_alarm(1, now))
+                self._send(self.machine.trip_alarm(1, now), now)
         return True
 
-    def _send(self, lines: list[str]) -> None:
+    def _send(self, lines: list[str], now: float) -> None:
+        if lines:
+            self._publish(now)
         for line in lines:
             is_reply = line == "ok" or line.startswith("error:")
             if is_reply and self._drop:

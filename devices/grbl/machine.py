@@ -72,6 +72,7 @@ class GrblMachine:
         self._hold_until = 0.0
         self._homing_until: float | None = None
         self._pending: deque[str] = deque()
+        self._outbox: list[str] = []  # lines produced while advancing, not yet returned
 
     # -- state ------------------------------------------------------------------------------
     def _reset_modal(self) -> None:
@@ -89,7 +90,7 @@ class GrblMachine:
 
     def position(self, now: float) -> dict[str, float]:
         """Machine position (axis units) at ``now``, interpolated during a move."""
-        self.tick(now)
+        self._advance(now)
         if self.state == "Run" and self._seg_duration > 0:
             f = min(1.0, (now - self._seg_t0) / self._seg_duration)
             seg = self._planner[0]
@@ -98,7 +99,7 @@ class GrblMachine:
 
     def time_to_idle(self, now: float) -> float:
         """Seconds until the queued motion ends (0 when idle)."""
-        self.tick(now)
+        self._advance(now)
         if self.state == "Home":
             return max(0.0, (self._homing_until or now) - now)
         if not self._planner:
@@ -114,8 +115,17 @@ class GrblMachine:
 
     # -- time -------------------------------------------------------------------------------
     def tick(self, now: float) -> list[str]:
-        """Advance the machine to ``now``; returns lines sent on the way (a deferred ``ok``)."""
-        out: list[str] = []
+        """Advance the machine to ``now``; returns the lines it sent on the way (a deferred ``ok``,
+        replies to lines that were waiting) and not yet returned by another call."""
+        self._advance(now)
+        return self._take()
+
+    def _take(self) -> list[str]:
+        out, self._outbox = self._outbox, []
+        return out
+
+    def _advance(self, now: float) -> None:
+        out = self._outbox
         if self.state == "Home" and self._homing_until is not None and now >= self._homing_until:
             self.pos.update({n: a.home for n, a in self.axes.items()})
             self.state, self.alarm, self.homed, self._homing_until = "Idle", None, True, None
@@ -131,7 +141,6 @@ class GrblMachine:
             self._start_segment(self._seg_t0 + self._seg_duration)
         while self._pending and self.state != "Home" and not self.critical:
             out += self._process(self._pending.popleft(), now)
-        return out
 
     def _start_segment(self, t0: float) -> None:
         self._seg_start = dict(self.pos)
@@ -141,14 +150,17 @@ class GrblMachine:
     # -- real-time commands -----------------------------------------------------------------
     def realtime(self, byte: int, now: float) -> list[str]:
         """Handle one real-time byte (``?``, ``!``, ``~``, ``\\x18``)."""
-        self.tick(now)
+        self._advance(now)
+        return self._take() + self._realtime(byte, now)
+
+    def _realtime(self, byte: int, now: float) -> list[str]:
         if byte == p.STATUS_QUERY[0]:
             return [self.status(now)]
         if byte == p.FEED_HOLD[0]:
             if self.state == "Run":
                 self.pos = self.position(now)
-                self._seg_start, self._seg_t0 = dict(self.pos), now
                 self._seg_duration = self._remaining(now)
+                self._seg_start, self._seg_t0 = dict(self.pos), now
                 self.state, self._hold_until = "Hold:1", now + self.hold_decel_s
             return []
         if byte == p.CYCLE_START[0]:
@@ -190,7 +202,8 @@ class GrblMachine:
         self.pos = self.position(now)
         self._planner.clear()
         self._set_alarm(code)
-        return [f"ALARM:{code}", "[MSG:Reset to continue]"] if self.critical else [f"ALARM:{code}"]
+        out = [f"ALARM:{code}", "[MSG:Reset to continue]"] if self.critical else [f"ALARM:{code}"]
+        return self._take() + out
 
     def _set_alarm(self, code: int) -> None:
         self.state, self.alarm = "Alarm", code
@@ -201,11 +214,12 @@ class GrblMachine:
     # -- line commands ----------------------------------------------------------------------
     def line(self, text: str, now: float) -> list[str]:
         """Handle one received line command."""
-        out = self.tick(now)
+        self._advance(now)
         if self.state == "Home" or self.critical or self._pending:
             self._pending.append(text)  # GRBL does not read its buffer while homing or locked
-            return out
-        return out + self._process(text, now)
+            return self._take()
+        out = self._process(text, now)
+        return self._take() + out
 
     def _process(self, text: str, now: float) -> list[str]:
         s = text.strip()
@@ -226,7 +240,8 @@ class GrblMachine:
         if cmd == "$H":
             if self.state not in ("Idle", "Alarm"):
                 return ["error:8"]
-            t = max((abs(self.pos[n] - a.home) / (a.max_rate / 2.0) for n, a in self.axes.items()), default=0.0)
+            # seek at half the max rate; minutes -> s, plus 0.5 s to locate the switches
+            t = max(abs(self.pos[n] - a.home) / (a.max_rate / 2.0) for n, a in self.axes.items())
             self.state, self._homing_until = "Home", now + (0.5 + 60.0 * t) / self.speedup
             return []  # "ok" when the cycle ends (tick)
         if cmd == "$X":

@@ -16,7 +16,8 @@ Documented end states of failures:
   position, and every move is refused until :meth:`home` (which soft-resets first if needed);
 - lost connection: :class:`DeviceError`, the rig is closed (:class:`NotConnected` afterwards);
 - a move not finished within its time budget: the rig is stopped, then :class:`DeviceTimeout`;
-- :meth:`stop` during a move: the moving thread gets :class:`Cancelled`.
+- :meth:`stop` during a move: the moving thread gets :class:`Cancelled`; during homing: the
+  homing thread gets :class:`RigAlarm` (``ALARM:6``, homing reset) and the rig is not homed.
 """
 
 from __future__ import annotations
@@ -28,10 +29,13 @@ from collections.abc import Iterator
 
 from labtool.errors import Cancelled, DeviceError, DeviceTimeout, RigAlarm
 
-from ..base import AxisConfig, Rig, RigStatus
+from ..axes import AxisConfig, RigStatus
+from ..base import Rig
 from . import protocol as p
 from .codes import CRITICAL_ALARMS, POSITION_LOST_ALARMS
 from .connection import GrblConnection
+
+_IDLE_GRACE_S = 0.25
 
 
 class GrblRig(Rig):
@@ -85,6 +89,7 @@ class GrblRig(Rig):
         self._needs_reset = False
         self._modal_resets = -1
         self._stopping = threading.Lock()
+        self._resets_before_stop = 0
 
     # -- Device -----------------------------------------------------------------------------
     def _do_open(self) -> None:
@@ -109,7 +114,9 @@ class GrblRig(Rig):
                 self.connection.wait_welcome(self.connection.startup_timeout_s)
                 self._needs_reset = False
             try:
-                self.connection.command(p.HOME, timeout_s=timeout_s or self.homing_timeout_s, retry_safe=False)
+                self.connection.command(
+                    p.HOME, timeout_s=timeout_s or self.homing_timeout_s, retry_safe=False
+                )
             except DeviceTimeout:
                 st = self.connection.status()  # the ok may have been lost: did homing complete?
                 if st.state != "Idle" or not self._at(st.position, {a.name: a.home for a in self.axes}):
@@ -138,21 +145,24 @@ class GrblRig(Rig):
             line = p.encode_move(target, feed).decode().strip()
             self.connection.command(line, abort=aborted)
             budget = timeout_s or 1.5 * self._duration(start, target, feed) + self.move_timeout_margin_s
-            deadline = time.monotonic() + budget
+            t_sent = time.monotonic()
+            deadline = t_sent + budget
             while True:
                 st = self.connection.status()
                 pos = self._axes_of(st)
                 if aborted():
-                    self._after_stop()
                     raise Cancelled(f"rig {self.name}: the move to {target} was stopped near {pos}")
                 if st.state == "Alarm":
                     raise RigAlarm(f"rig {self.name} went into the alarm state during the move to {target}")
                 if st.state == "Idle":
-                    if not self._at(pos, target):
+                    if self._at(pos, target):
+                        return pos
+                    # a controller may still report Idle for a moment before the motion starts
+                    if time.monotonic() - t_sent > _IDLE_GRACE_S:
                         raise DeviceError(f"rig {self.name} stopped at {pos} before reaching {target}")
-                    return pos
                 if time.monotonic() > deadline:
                     self._do_stop()
+                    self._after_stop()
                     raise DeviceTimeout(
                         f"rig {self.name}: the move to {target} did not finish within {budget:.1f} s "
                         f"(state {st.full_state}, at {pos}); the rig was stopped"
@@ -166,6 +176,7 @@ class GrblRig(Rig):
 
     def _do_stop(self) -> None:
         with self._stopping:
+            self._resets_before_stop = self.connection.resets_seen
             try:
                 self.connection.realtime(p.FEED_HOLD)
                 time.sleep(self.hold_settle_s)
@@ -180,6 +191,8 @@ class GrblRig(Rig):
         controller's banner, so the next command starts on a clean line."""
         with self._stopping:
             pass
+        if self.connection.resets_seen > self._resets_before_stop:
+            return  # the banner was read already
         try:
             self.connection.wait_welcome(self.connection.startup_timeout_s)
         except DeviceTimeout:
@@ -201,6 +214,9 @@ class GrblRig(Rig):
             if generation is not None and self._stopped_since(generation):
                 self._after_stop()
                 raise Cancelled(f"rig {self.name}: move stopped ({exc.message})") from exc
+            raise
+        except Cancelled:
+            self._after_stop()
             raise
         except DeviceError:
             if not self.connection.is_open:

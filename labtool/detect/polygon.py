@@ -32,6 +32,10 @@ class PolygonDetectorConfig:
     sample_step_px: spacing of the edge profiles along each side.
     corner_clearance_px: profiles start this far from a corner.
     curved_sides: fit a quadratic per side (for lens distortion); else a straight line.
+    curvature_significance: a side's quadratic term is kept only if it exceeds this many standard
+        errors (else the side is fitted as a straight line).
+    side_model: ``"radial"`` (default): the vertices come from one radial distortion shared by all
+        sides (see :func:`_radial_vertices`); ``"per-side"``: from each side's own curve.
     min_contrast: grey levels between ink and paper.
     """
 
@@ -41,6 +45,8 @@ class PolygonDetectorConfig:
     sample_step_px: float = 1.0
     corner_clearance_px: float = 3.5
     curved_sides: bool = True
+    curvature_significance: float = 3.0
+    side_model: str = "radial"
     min_contrast: float = 25.0
 
 
@@ -265,12 +271,75 @@ def refine_polygon(
             )
         V = newV
     rms = np.array([c.rms for c in curves])
+    curvature = np.array([c.c for c in curves])
+    if config.side_model == "radial":
+        fit = _radial_vertices(edge_points, grey.shape, V)
+        if fit is not None:
+            V, rms, curvature = fit
     if np.any(rms > 0.5):
         k = int(np.argmax(rms))
         return PolygonDetection(
             False, f"side {k} is not straight (edge RMS {rms[k]:.2f} px): occluded or creased"
         )
-    return PolygonDetection(True, "", V, edge_points, rms, np.array([c.c for c in curves]))
+    return PolygonDetection(True, "", V, edge_points, rms, curvature)
+
+
+def _radial_vertices(edge_points: list[np.ndarray], shape: tuple[int, ...], V0: np.ndarray):
+    """Vertices from all sides at once under one radial distortion about the image centre.
+
+    The imaged sides are images of straight lines under the lens's distortion. Over the
+    polygon's extent that field is well described by ``p_u = c + (p - c)(1 + k r^2)`` (``c`` the
+    image centre, ``r`` in units of the half-diagonal): one curvature parameter for all sides
+    instead of one per side. ``k`` minimises the straightness residual of the undistorted edge
+    points; the vertices are the intersections of the straight lines, distorted back.
+    Returns ``(vertices, side_rms, k per side)`` or None if the fit fails.
+    """
+    from scipy.optimize import minimize_scalar
+
+    h, w = shape[:2]
+    c = np.array([(w - 1) / 2, (h - 1) / 2])
+    rho = 0.5 * np.hypot(w, h)
+
+    def undistort(p: np.ndarray, k: float) -> np.ndarray:
+        q = (p - c) / rho
+        return c + (p - c) * (1 + k * np.sum(q * q, axis=-1, keepdims=True))
+
+    def lines(k: float):
+        out, rss = [], 0.0
+        for pts in edge_points:
+            u = undistort(pts, k)
+            l = fit_line(u)
+            r = u @ l[:2] + l[2]
+            out.append(l)
+            rss += float(r @ r)
+        return out, rss
+
+    res = minimize_scalar(
+        lambda k: lines(k)[1], bounds=(-1.0, 1.0), method="bounded", options={"xatol": 1e-7}
+    )
+    k = float(res.x)
+    L, _ = lines(k)
+    n = len(L)
+    Vu = []
+    for j in range(n):
+        x = intersect_lines(L[j - 1], L[j])
+        if abs(x[2]) < 1e-12:
+            return None
+        Vu.append(x[:2] / x[2])
+    Vu = np.array(Vu)
+    # distort back: solve undistort(p) = Vu by fixed-point iteration from the old vertices
+    p = V0.copy()
+    for _ in range(50):
+        p = p + (Vu - undistort(p, k))
+    if not np.all(np.isfinite(p)) or np.max(np.linalg.norm(p - V0, axis=1)) > 5:
+        return None
+    rms = np.array(
+        [
+            np.sqrt(np.mean((undistort(pts, k) @ l[:2] + l[2]) ** 2))
+            for pts, l in zip(edge_points, L, strict=True)
+        ]
+    )
+    return p, rms, np.full(n, k)
 
 
 @dataclass
@@ -325,6 +394,17 @@ def _fit_side(grey, p, q, config) -> tuple[_SideCurve, np.ndarray] | None:
             break
         keep = new_keep
     coef = np.polyfit(s[keep], e[keep], deg)
+    if deg == 2:
+        # Keep the curvature only where the data show it: an insignificant quadratic term adds
+        # extrapolation noise at the vertices (short sides, little distortion).
+        r = e[keep] - np.polyval(coef, s[keep])
+        sq = s[keep] - s[keep].mean()
+        A = np.c_[sq**2 - np.mean(sq**2), sq, np.ones_like(sq)]
+        sigma2 = float(r @ r) / max(1, len(r) - 3)
+        var_c = sigma2 * np.linalg.inv(A.T @ A)[0, 0]
+        if abs(coef[0]) < config.curvature_significance * np.sqrt(var_c):
+            deg = 1
+            coef = np.polyfit(s[keep], e[keep], 1)
     r = e[keep] - np.polyval(coef, s[keep])
     if deg == 1:
         coef = np.r_[0.0, coef]

@@ -1,8 +1,11 @@
 """Rendering camera frames of a :class:`Scene`: supersampling, optical blur, noise, ground truth.
 
-Each pixel is sampled at ``ss x ss`` sub-pixel positions on a shifted grid (see
-:func:`_subsample_offsets`; pixel centres at integer coordinates), adaptively: one ray per pixel
-first, all sub-samples where the pixel's neighbourhood shows an edge.
+Each pixel is sampled at the centres of its ``ss x ss`` cells (pixel centres at integer
+coordinates), adaptively: one ray per pixel first, all cells where the pixel's neighbourhood shows
+an edge. Printed patterns are integrated analytically over each cell (the ink's signed distance
+field along the cell's footprint, see :func:`labtool.sim.scene.layout_coverage`), so their edges
+are anti-aliased without the bias of point sampling on a lattice (up to 0.3 px at the vertices of
+a 4x4 grid) and without the noise of jittered sampling.
 The optical blur (Gaussian, ``blur_px`` standard deviation in output pixels) is applied to the
 supersampled radiance, which is then box-averaged to pixels (the sensor integrates over its
 area), scaled by ``exposure``, given Gaussian noise of ``noise_grey`` grey levels, and quantised.
@@ -126,17 +129,21 @@ def _newton_step(xy: np.ndarray, xd: np.ndarray, dist: np.ndarray) -> np.ndarray
 
 
 def _subsample_offsets(ss: int) -> np.ndarray:
-    """Sub-sample positions (ss*ss, 2) relative to the pixel centre, row-major (dv outer).
-
-    A shifted ("n-rooks") grid: sample (i, j) sits at ``(i + (j + 0.5)/ss) / ss - 0.5`` across and
-    ``(j + (i + 0.5)/ss) / ss - 0.5`` down, so the ss*ss samples take ss*ss distinct x and y
-    values. A regular grid would quantise the position of an axis-aligned edge to 1/ss px; this
-    one quantises it to 1/ss^2 px (at most 1/32 px of error for ss = 4), with the same strata.
-    """
-    j, i = np.meshgrid(np.arange(ss), np.arange(ss), indexing="ij")
-    du = (i + (j + 0.5) / ss) / ss - 0.5
-    dv = (j + (i + 0.5) / ss) / ss - 0.5
+    """Sub-sample positions (ss*ss, 2) relative to the pixel centre: the centres of the ss x ss
+    cells, row-major (sample ``j * ss + i`` is cell column i, row j)."""
+    o = (np.arange(ss) + 0.5) / ss - 0.5
+    dv, du = np.meshgrid(o, o, indexing="ij")
     return np.c_[du.ravel(), dv.ravel()]
+
+
+def _footprint(camera: CameraModel, R: np.ndarray, cell_px: float) -> np.ndarray:
+    """World-frame change (2, 3) of a camera ray ``(x, y, 1)`` per ``cell_px`` pixels along u and v
+    (pinhole part of the model; the lens's local scale change only widens or narrows the
+    anti-aliasing ramp, symmetrically, so edge positions are unaffected)."""
+    K = camera.K
+    du = np.array([1.0 / K[0, 0], 0.0, 0.0])
+    dv = np.array([-K[0, 1] / (K[0, 0] * K[1, 1]), 1.0 / K[1, 1], 0.0])
+    return cell_px * np.vstack([du, dv]) @ R  # rows: R^T du, R^T dv
 
 
 @lru_cache(maxsize=4)
@@ -212,37 +219,35 @@ def render_radiance(
     w, h = camera.image_size
     R = np.asarray(R_cam_world, float)
     C = -R.T @ np.asarray(t_cam_world, float)
-    tracer = Tracer(scene)
+    cells = Tracer(scene, footprint=_footprint(camera, R, 1.0 / ss))
     offs = _subsample_offsets(ss)
     if not adaptive:
         uu, vv = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
         centres = np.c_[uu.ravel(), vv.ravel()]
         uv = (centres[:, None, :] + offs[None]).reshape(-1, 2)
-        rad = _trace_pixels(tracer, camera, R, C, uv).reshape(h, w, ss, ss)
+        rad = _trace_pixels(cells, camera, R, C, uv).reshape(h, w, ss, ss)
         return rad.transpose(0, 2, 1, 3).reshape(h * ss, w * ss)
     ids = np.empty(w * h, np.int16)
-    rad_c = _trace_pixels(tracer, camera, R, C, None, ids).reshape(h, w)
+    pixels = Tracer(scene, footprint=_footprint(camera, R, 1.0))
+    rad_c = _trace_pixels(pixels, camera, R, C, None, ids).reshape(h, w)
     ids = ids.reshape(h, w)
     smooth_ids = [k for k, obj in enumerate(scene.objects) if not obj.antialias]
     fine = ~np.isin(ids, smooth_ids)  # steps inside backdrops are not supersampled
     mark = np.zeros((h, w), bool)
-    for axis in (0, 1):
-        step = np.abs(np.diff(rad_c, axis=axis)) > threshold
-        both = fine[1:] & fine[:-1] if axis == 0 else fine[:, 1:] & fine[:, :-1]
-        step &= both
-        step |= np.diff(ids, axis=axis) != 0
-        if axis == 0:
-            mark[:-1] |= step
-            mark[1:] |= step
-        else:
-            mark[:, :-1] |= step
-            mark[:, 1:] |= step
+    # compare each pixel centre with its right, lower and two diagonal neighbours
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = (slice(0, h - dr), slice(max(0, -dc), w - max(0, dc)))
+        b = (slice(dr, h), slice(max(0, dc), w - max(0, -dc)))
+        step = (np.abs(rad_c[a] - rad_c[b]) > threshold) & fine[a] & fine[b]
+        step |= ids[a] != ids[b]
+        mark[a] |= step
+        mark[b] |= step
     mark = _dilate(mark)
     hi = np.repeat(np.repeat(rad_c, ss, axis=0), ss, axis=1)
     rows, cols = np.nonzero(mark)
     if rows.size:
         uv = (np.c_[cols, rows][:, None, :].astype(float) + offs[None]).reshape(-1, 2)
-        sub = _trace_pixels(tracer, camera, R, C, uv).reshape(-1, ss, ss)
+        sub = _trace_pixels(cells, camera, R, C, uv).reshape(-1, ss, ss)
         hv = hi.reshape(h, ss, w, ss)
         hv[rows, :, cols, :] = sub
     return hi

@@ -99,6 +99,62 @@ def layout_reflectance(layout: Layout, xy: np.ndarray, paper: float, ink: float)
     return np.where(inked, ink, paper)
 
 
+def _convex_sdf(V: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance (N,) of ``p`` (N, 2) to an anticlockwise convex polygon (negative inside;
+    exact inside and next to the sides) and the outward normal (N, 2) of the nearest side."""
+    e = np.roll(V, -1, axis=0) - V
+    nrm = np.c_[e[:, 1], -e[:, 0]] / np.linalg.norm(e, axis=1)[:, None]  # outward for anticlockwise
+    dist = np.einsum("nkj,kj->nk", p[:, None, :] - V[None], nrm)
+    k = np.argmax(dist, axis=1)
+    return dist[np.arange(len(p)), k], nrm[k]
+
+
+def layout_coverage(layout: Layout, xy: np.ndarray, du: np.ndarray, dv: np.ndarray) -> np.ndarray:
+    """Ink coverage (N,) in [0, 1] of the sample cells centred at ``xy`` (N, 2) mm, whose sides
+    map to the in-plane vectors ``du``, ``dv`` (N, 2) mm.
+
+    Each shape's signed distance field ``f`` is integrated over the cell along its gradient: the
+    cell covers ``f`` values over a width ``|grad f . du| + |grad f . dv|``, and the covered
+    fraction is a linear ramp over that width (exact for an axis-aligned straight edge, a close and
+    symmetric approximation at other angles, so edge positions stay unbiased). Overlapping shapes
+    combine by the maximum.
+    """
+    cov = np.zeros(len(xy))
+    span = np.abs(du).sum(axis=1) + np.abs(dv).sum(axis=1)
+    margin = float(span.max()) if len(span) else 0.0
+    for shape in layout.shapes:
+        if isinstance(shape, Polygon):
+            V = shape.vertices
+            lo, hi = V.min(0) - margin, V.max(0) + margin
+        else:
+            r = shape.radius + margin
+            lo, hi = np.array(shape.centre) - r, np.array(shape.centre) + r
+        cand = np.flatnonzero(
+            (xy[:, 0] >= lo[0]) & (xy[:, 0] <= hi[0]) & (xy[:, 1] >= lo[1]) & (xy[:, 1] <= hi[1])
+        )
+        if cand.size == 0:
+            continue
+        p = xy[cand]
+        if isinstance(shape, Polygon):
+            f, g = _convex_sdf(shape.vertices, p)
+        else:
+            c = np.asarray(shape.centre, float)
+            rv = p - c
+            r = np.linalg.norm(rv, axis=1)
+            radial = rv / np.maximum(r, 1e-12)[:, None]
+            f, g = r - shape.radius, radial
+            if shape.inner_radius > 0:
+                inner = shape.inner_radius - r
+                use_inner = inner > f
+                f = np.where(use_inner, inner, f)
+                g = np.where(use_inner[:, None], -radial, radial)
+        width = (
+            np.abs(np.einsum("ij,ij->i", g, du[cand])) + np.abs(np.einsum("ij,ij->i", g, dv[cand])) + 1e-12
+        )
+        cov[cand] = np.maximum(cov[cand], np.clip(0.5 - f / width, 0.0, 1.0))
+    return cov
+
+
 @dataclass
 class PrintedSheet(PlanarObject):
     """A printed pattern (:class:`Layout`) on a sheet of paper, lit by the scene's lights.
@@ -115,7 +171,11 @@ class PrintedSheet(PlanarObject):
         return (xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)
 
     def radiance(self, tracer, o, d, s, xy, depth):
-        rho = layout_reflectance(self.layout, xy, self.paper, self.ink)
+        diff = tracer.hit_differentials(d, s, self, depth)
+        if diff is None:
+            rho = layout_reflectance(self.layout, xy, self.paper, self.ink)
+        else:  # the ink integrated over each sample's cell
+            rho = self.paper - (self.paper - self.ink) * layout_coverage(self.layout, xy.astype(float), *diff)
         return rho * tracer.scene.irradiance(o, d, s, self.normal_world())
 
 

@@ -22,7 +22,7 @@ def test_vertex_accuracy_on_acceptance_renders(acceptance_views):
         assert det.ok, det.reason
         errs.append(match_cyclic(f.truth.features["target/vertices"], det.vertices))
     errs = np.concatenate(errs)
-    print(f"vertex error: median {np.median(errs):.4f} px, max {errs.max():.4f} px")  # measured 0.02 / 0.15
+    print(f"vertex error: median {np.median(errs):.4f} px, max {errs.max():.4f} px")  # measured 0.010 / 0.051
     assert np.median(errs) < TOL["median_px"]
     assert errs.max() < TOL["max_px"]
 
