@@ -13,6 +13,7 @@ import typer
 
 from ..errors import LabtoolError
 from .calibrate import calibrate_app
+from .calibrate_mirror import register as register_mirror
 from .devices import devices_app
 from .pattern import pattern_app
 from .review import register as register_review
@@ -28,6 +29,7 @@ app = typer.Typer(
 )
 app.add_typer(pattern_app, name="pattern")
 app.add_typer(calibrate_app, name="calibrate")
+register_mirror(calibrate_app)
 app.add_typer(sim_app, name="sim")
 app.add_typer(devices_app, name="devices")
 register_run(app)

@@ -69,7 +69,8 @@ def fit_conic(points: np.ndarray, *, normalise: bool = True) -> np.ndarray:
     p = points @ T[:2, :2].T + T[:2, 2]
     u, v = p[:, 0], p[:, 1]
     A = np.column_stack([u * u, v * v, np.ones_like(u), 2 * u * v, 2 * u, 2 * v])
-    _, _, vt = np.linalg.svd(A, full_matrices=True)  # full: with 5 points the null vector is vt[5]
+    # full only when under-determined (5 points: the null vector is vt[5]); economy otherwise
+    _, _, vt = np.linalg.svd(A, full_matrices=len(A) < 6)
     En = conic_from_coefficients(*vt[-1])
     return normalise_conic(T.T @ En @ T)
 

@@ -36,7 +36,7 @@ def homography_dlt(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     A[1::2, 5] = 1
     A[1::2, 6:8] = -d[:, 1:] * s
     A[1::2, 8] = -d[:, 1]
-    _, sv, vt = np.linalg.svd(A, full_matrices=True)
+    _, sv, vt = np.linalg.svd(A, full_matrices=len(A) < 9)  # full only for 4 points
     sv = np.concatenate([sv, np.zeros(9 - len(sv))])  # 4 points: 8 rows for 9 unknowns
     if sv[-2] < 1e-9 * sv[0]:
         raise DegenerateInputError("the correspondences are degenerate (collinear points?)")

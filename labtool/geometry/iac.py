@@ -121,7 +121,7 @@ def solve_iac(rows: np.ndarray, *, zero_skew: bool = False, square_pixels: bool 
     # Column scaling improves conditioning; undo it afterwards.
     scale = np.linalg.norm(B, axis=0)
     scale[scale == 0] = 1.0
-    _, s, vt = np.linalg.svd(B / scale, full_matrices=True)
+    _, s, vt = np.linalg.svd(B / scale, full_matrices=len(B) < B.shape[1])
     s = np.concatenate([s, np.zeros(n_unknown - len(s))])  # fewer rows than unknowns
     theta = expand @ (vt[-1] / scale)
     gap = float(s[-2] / s[0])

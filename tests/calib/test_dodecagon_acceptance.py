@@ -42,7 +42,7 @@ def _errors(result, truth):
 
 @pytest.mark.parametrize("level", [0, 1, 2], ids=["noise2", "noise0.5", "noise4"])
 def test_refined_calibration_meets_acceptance(acceptance_views, level):
-    from conftest import ACCEPTANCE_NOISE
+    from labtest_support import ACCEPTANCE_NOISE
 
     noise = ACCEPTANCE_NOISE[level]
     result = _calibrate(acceptance_views.exposures[level])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import match_cyclic
+from labtest_support import match_cyclic
 
 from labtool.detect.polygon import detect_polygon
 from labtool.patterns import dodecagon_layout
