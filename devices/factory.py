@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from labtool.errors import InputError
 from labtool.models.camera import CameraModel
 from labtool.patterns.dodecagon import dodecagon_layout
 from labtool.sim import RenderSettings
@@ -25,7 +26,7 @@ from .profiles import (
     WindowProjectorConfig,
     load_profile,
 )
-from .sim_lab import ProjectorSetup, SimLab, axis_rotation
+from .sim_lab import LabBase, ProjectorSetup, SimLab, axis_rotation
 
 
 def rig_axes(profile: Profile) -> tuple[AxisConfig, ...]:
@@ -38,14 +39,32 @@ def rig_axes(profile: Profile) -> tuple[AxisConfig, ...]:
     )
 
 
-def build_lab(profile: Profile, *, scale: float = 1.0) -> SimLab:
-    """The simulated lab of ``profile`` (its ``[sim]`` table), the camera scaled by ``scale``."""
+def sim_camera_model(profile: Profile) -> CameraModel:
+    """The sim camera's exact model (``[sim.camera]``)."""
+    c = profile.sim.camera
+    K = np.array([[c.fx, 0, c.cx], [0, c.fy, c.cy], [0, 0, 1]])
+    return CameraModel(K, c.dist, (c.width, c.height))
+
+
+def sim_render_settings(profile: Profile) -> RenderSettings:
+    """The sim camera's render settings (``[sim.render]``) at the reference exposure."""
+    r = profile.sim.render
+    return RenderSettings(supersample=r.supersample, blur_px=r.blur_px, noise_grey=r.noise_grey)
+
+
+def build_lab(profile: Profile, *, scale: float = 1.0) -> LabBase:
+    """The simulated lab of ``profile`` (its ``[sim]`` table), the camera scaled by ``scale``: a
+    :class:`SimLab` (``[sim.scene] kind = "target"``, the default) or a
+    :class:`~devices.sim_mirror_lab.MirrorLab` (``kind = "annular-mirror"``)."""
+    mirror = profile.sim.scene.kind == "annular-mirror"
+    lab = build_mirror_lab(profile) if mirror else build_target_lab(profile)
+    return lab.scaled(scale) if scale != 1.0 else lab
+
+
+def build_target_lab(profile: Profile) -> SimLab:
+    """The printed target on the rig, lit by the sim projector (``[sim.target]``, ``[sim.mount]``,
+    ``[sim.projector]``)."""
     s = profile.sim
-    cam = CameraModel(
-        np.array([[s.camera.fx, 0, s.camera.cx], [0, s.camera.fy, s.camera.cy], [0, 0, 1]]),
-        s.camera.dist,
-        (s.camera.width, s.camera.height),
-    )
     axes = rig_axes(profile)
     projector = None
     if isinstance(profile.projector, SimProjectorConfig):
@@ -56,8 +75,8 @@ def build_lab(profile: Profile, *, scale: float = 1.0) -> SimLab:
             np.add(s.mount.rig_position_mm, np.multiply([1, -1, -1], s.mount.target_offset_mm)),
             s.projector.power,
         )
-    lab = SimLab(
-        cam,
+    return SimLab(
+        sim_camera_model(profile),
         dodecagon_layout(s.target.circumradius_mm, s.target.paper),
         roles={a.name: a.role for a in axes if a.role is not None},
         t_cam_rig=s.mount.rig_position_mm,
@@ -65,16 +84,58 @@ def build_lab(profile: Profile, *, scale: float = 1.0) -> SimLab:
         t_stage_target=s.mount.target_offset_mm,
         axes={a.name: a.home for a in axes},
         projector=projector,
-        settings=RenderSettings(
-            supersample=s.render.supersample, blur_px=s.render.blur_px, noise_grey=s.render.noise_grey
-        ),
+        settings=sim_render_settings(profile),
         clutter_seed=s.render.clutter_seed,
         ambient=s.render.ambient,
     )
-    return lab.scaled(scale) if scale != 1.0 else lab
 
 
-def make_camera(profile: Profile, lab: SimLab | None) -> Camera | None:
+def build_mirror_lab(profile: Profile) -> LabBase:
+    """The annular-mirror scene of ``[sim.scene]``: the display (driven by the sim projector), the
+    mirror and the board, seen by the sim camera, rendered with ``[sim.render]``."""
+    from labtool.sim.mirror import cross_segments, square_segments
+
+    from .sim_mirror_lab import BoardSetup, DisplaySetup, MirrorLab, MirrorSetup
+
+    sc = profile.sim.scene
+    d, m, b = sc.display, sc.mirror, sc.board
+    display = DisplaySetup.facing(
+        (d.width, d.height), d.pitch_mm, d.centre_mm, d.aim_mm, d.roll_deg,
+        luminance=d.luminance, black_level=d.black_level, bezel_mm=d.bezel_mm,
+    )  # fmt: skip
+    common = dict(
+        outer_radius_mm=m.outer_radius_mm, inner_radius_mm=m.inner_radius_mm, reflectivity=m.reflectivity
+    )
+    try:
+        if m.centre_mm is None:
+            mirror = MirrorSetup.at_pose_angle(m.pose_angle_deg, m.path_mm, display.centre_mm, **common)
+        elif m.normal is None:
+            mirror = MirrorSetup.aimed(m.centre_mm, display.centre_mm, **common)
+        else:
+            mirror = MirrorSetup(np.asarray(m.centre_mm, float), np.asarray(m.normal, float), **common)
+    except ValueError as exc:
+        raise InputError(f"device profile {profile.path}: sim.scene.mirror: {exc}") from None
+    if b.lines == "cross":
+        segments = cross_segments(b.angle_deg, b.offsets_mm, b.half_length_mm)
+    else:
+        segments = square_segments(b.square_side_mm, b.angle_deg)
+    board = BoardSetup(segments, b.offset_mm, b.size_mm, b.line_width_mm, b.paper, b.ink)
+    axes = rig_axes(profile)
+    return MirrorLab(
+        sim_camera_model(profile),
+        display,
+        mirror,
+        board,
+        settings=sim_render_settings(profile),
+        ambient=profile.sim.render.ambient,
+        background=sc.background,
+        map_seed=sc.map_seed,
+        roles={a.name: a.role for a in axes if a.role is not None},
+        axes={a.name: a.home for a in axes},
+    )
+
+
+def make_camera(profile: Profile, lab: LabBase | None) -> Camera | None:
     c = profile.camera
     if isinstance(c, SimCameraConfig):
         from .camera_sim import SimCamera
@@ -103,7 +164,7 @@ def make_camera(profile: Profile, lab: SimLab | None) -> Camera | None:
     return None
 
 
-def make_projector(profile: Profile, lab: SimLab | None) -> Projector | None:
+def make_projector(profile: Profile, lab: LabBase | None) -> Projector | None:
     p = profile.projector
     if isinstance(p, SimProjectorConfig):
         from .projector_sim import SimProjector
@@ -122,7 +183,7 @@ def make_projector(profile: Profile, lab: SimLab | None) -> Projector | None:
     return None
 
 
-def make_rig(profile: Profile, lab: SimLab | None) -> Rig | None:
+def make_rig(profile: Profile, lab: LabBase | None) -> Rig | None:
     r = profile.rig
     if r is None:
         return None
@@ -156,7 +217,7 @@ class DeviceSet:
     """The devices of one profile. Use as a context manager: opens all, closes all (in reverse)."""
 
     profile: Profile
-    lab: SimLab | None = None
+    lab: LabBase | None = None
     camera: Camera | None = None
     projector: Projector | None = None
     rig: Rig | None = None

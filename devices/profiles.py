@@ -1,11 +1,12 @@
 """Device profiles: TOML files naming the backend and settings of each device, checked by pydantic.
 
 A profile has optional ``[camera]``, ``[projector]`` and ``[rig]`` tables, each with a ``backend``
-key, a ``[sim]`` table describing the simulated lab (used by ``sim`` backends) and a ``[sweep]``
-table with the default ``rig_sweep``. Profiles are found by name in the user folder
-(``$XDG_CONFIG_HOME/labtool/devices``, default ``~/.config/labtool/devices``) and then among the
-profiles shipped in ``devices/profiles``; a path to a ``.toml`` file works too. ``sim`` is the
-default profile. Errors are :class:`InputError` naming the file and the key.
+key, a ``[sim]`` table describing the simulated lab (used by ``sim`` backends; ``[sim.scene]``
+chooses what the sim camera sees: the printed target on the rig, or an emissive display through an
+annular mirror) and a ``[sweep]`` table with the default ``rig_sweep``. Profiles are found by name
+in the user folder (``$XDG_CONFIG_HOME/labtool/devices``, default ``~/.config/labtool/devices``)
+and then among the profiles shipped in ``devices/profiles``; a path to a ``.toml`` file works too.
+``sim`` is the default profile. Errors are :class:`InputError` naming the file and the key.
 """
 
 from __future__ import annotations
@@ -186,12 +187,110 @@ class SimRenderModel(_Model):
     ambient: float = Field(1.0, ge=0)
 
 
+Vec3 = tuple[float, float, float]
+
+
+class SimMirrorModel(_Model):
+    """``[sim.scene.mirror]``: the annular mirror (camera frame, mm). Place it by
+    ``pose_angle_deg`` (its centre slides along ``path_mm`` until the normal that reflects the
+    camera ray to the centre onto the display centre makes that angle with the optical axis) or by
+    ``centre_mm`` (with ``normal``, either sign, or by default aimed at the display centre)."""
+
+    outer_radius_mm: float = Field(47.498, gt=0)
+    inner_radius_mm: float = Field(12.5, ge=0)
+    reflectivity: float = Field(0.9, gt=0, le=1)
+    pose_angle_deg: float | None = Field(None, ge=0, lt=90)
+    path_mm: tuple[Vec3, Vec3] = ((0.0, -219.0, 560.0), (0.0, 126.0, 260.0))
+    centre_mm: Vec3 | None = None
+    normal: Vec3 | None = None
+
+    @model_validator(mode="after")
+    def _placement(self) -> SimMirrorModel:
+        if not self.inner_radius_mm < self.outer_radius_mm:
+            raise ValueError(
+                f"inner_radius_mm ({self.inner_radius_mm:g}) must be below outer_radius_mm "
+                f"({self.outer_radius_mm:g})"
+            )
+        if self.pose_angle_deg is not None and self.centre_mm is not None:
+            raise ValueError("give either pose_angle_deg or centre_mm, not both")
+        if self.normal is not None and self.centre_mm is None:
+            raise ValueError("normal needs centre_mm")
+        if self.normal is not None and sum(v * v for v in self.normal) < 1e-12:
+            raise ValueError("normal must not be zero")
+        return self
+
+
+class SimDisplayModel(_Model):
+    """``[sim.scene.display]``: the emissive display the sim projector drives (its resolution),
+    centred at ``centre_mm`` (camera frame) and facing ``aim_mm``, rolled by ``roll_deg``."""
+
+    width: int = Field(1280, gt=0)
+    height: int = Field(1024, gt=0)
+    pitch_mm: float = Field(0.264, gt=0)
+    centre_mm: Vec3 = (0.0, -380.0, 320.0)
+    aim_mm: Vec3 = (0.0, 0.0, 400.0)
+    roll_deg: float = 0.0
+    luminance: float = Field(1.0, gt=0)
+    black_level: float = Field(0.0, ge=0, lt=1)
+    bezel_mm: float = Field(8.0, ge=0)
+
+    @model_validator(mode="after")
+    def _facing(self) -> SimDisplayModel:
+        if sum((a - c) ** 2 for a, c in zip(self.aim_mm, self.centre_mm, strict=True)) < 1e-6:
+            raise ValueError("aim_mm must differ from centre_mm")
+        return self
+
+
+class SimBoardModel(_Model):
+    """``[sim.scene.board]``: the board under the mirror and its printed lines (mm, in the mirror
+    plane's basis): ``lines = "cross"`` (two orthogonal non-touching lines, the first at
+    ``angle_deg``, offset ``offsets_mm`` from the centre, ``2 half_length_mm`` long) or ``"square"``
+    (a square of ``square_side_mm`` at ``angle_deg`` with its diagonals)."""
+
+    size_mm: tuple[float, float] = (600.0, 600.0)
+    offset_mm: float = Field(3.0, ge=0)
+    lines: Literal["cross", "square"] = "cross"
+    angle_deg: float = 25.0
+    offsets_mm: tuple[float, float] = (70.0, 65.0)
+    half_length_mm: float = Field(60.0, gt=0)
+    square_side_mm: float = Field(170.0, gt=0)
+    line_width_mm: float = Field(2.0, gt=0)
+    paper: float = Field(0.8, ge=0)
+    ink: float = Field(0.06, ge=0)
+
+
+class SimSceneModel(_Model):
+    """``[sim.scene]``: what the sim camera looks at. ``"target"`` (default): the printed target on
+    the rig (``[sim.target]``, ``[sim.mount]``, lit by ``[sim.projector]``). ``"annular-mirror"``:
+    the display (the sim projector's output) seen through an annular mirror on a board
+    (``mirror``, ``display``, ``board``); ``background`` is the radiance of rays that hit nothing,
+    ``map_seed`` the sub-sample jitter of the display map."""
+
+    kind: Literal["target", "annular-mirror"] = "target"
+    mirror: SimMirrorModel = SimMirrorModel()
+    display: SimDisplayModel = SimDisplayModel()
+    board: SimBoardModel = SimBoardModel()
+    background: float = Field(0.08, ge=0)
+    map_seed: int = 0
+
+    @model_validator(mode="after")
+    def _kind(self) -> SimSceneModel:
+        if self.kind == "target":
+            extra = sorted({"mirror", "display", "board", "background", "map_seed"} & self.model_fields_set)
+            if extra:
+                raise ValueError(f"{', '.join(extra)} only apply to kind = 'annular-mirror'")
+        elif self.mirror.pose_angle_deg is None and self.mirror.centre_mm is None:
+            raise ValueError("the annular-mirror scene needs mirror.pose_angle_deg or mirror.centre_mm")
+        return self
+
+
 class SimLabModel(_Model):
     camera: SimCameraModel = SimCameraModel()
     target: SimTargetModel = SimTargetModel()
     mount: SimMountModel = SimMountModel()
     projector: SimProjectorModel = SimProjectorModel()
     render: SimRenderModel = SimRenderModel()
+    scene: SimSceneModel = SimSceneModel()
 
 
 class SweepModel(_Model):
@@ -221,6 +320,14 @@ class Profile(_Model):
             n = len(self.rig.axes)
             if any(len(p) != n for p in self.sweep.positions):
                 raise ValueError(f"sweep.positions must list {n} value(s) per position, one per rig axis")
+        scene = self.sim.scene
+        if scene.kind == "annular-mirror" and isinstance(self.projector, SimProjectorConfig):
+            d, p = scene.display, self.projector
+            if (p.width, p.height) != (d.width, d.height):
+                raise ValueError(
+                    f"the sim projector drives the sim.scene display: projector width x height must be "
+                    f"{d.width}x{d.height}, got {p.width}x{p.height}"
+                )
         return self
 
     @property

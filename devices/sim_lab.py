@@ -11,11 +11,17 @@ arrive in axis units (degrees, mm) and are converted to radians here.
 
 All state changes and :meth:`SimLab.snapshot` take one lock, so a frame is always rendered from
 one consistent state: one rig pose and one projector image.
+
+:class:`LabBase` holds that shared state (rig axes, projector image and counter) for every scene
+the sim backends can look at: :class:`SimLab` (the printed target on the rig, lit by the
+projector) and :class:`devices.sim_mirror_lab.MirrorLab` (an emissive display, driven by the sim
+projector, seen through an annular mirror).
 """
 
 from __future__ import annotations
 
 import threading
+from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
@@ -90,7 +96,83 @@ class LabState:
     projector_frame: int
 
 
-class SimLab:
+def scaled_camera(camera: CameraModel, factor: float) -> CameraModel:
+    """``camera`` with ``factor`` times the resolution and the same field of view (pixel centres at
+    integers: ``c' = (c + 0.5) factor - 0.5``)."""
+    K = camera.K.copy()
+    K[:2] *= factor
+    K[:2, 2] = (camera.K[:2, 2] + 0.5) * factor - 0.5
+    w, h = camera.image_size
+    return CameraModel(K, camera.dist, (round(w * factor), round(h * factor)))
+
+
+class LabBase(ABC):
+    """The state every simulated lab shares with the sim camera, projector and rig.
+
+    Parameters
+    ----------
+    camera: the simulated camera's exact model (at the world origin, world = camera frame).
+    roles: rig axis letter -> role (:data:`ROLES`); axes without a role are ignored by :meth:`set_axes`.
+    axes: initial rig positions (axis units).
+    projector: what the sim projector drives (anything with a ``resolution`` ``(width, height)``),
+        or None when the lab has no projector.
+
+    Subclasses implement :meth:`render` (a :class:`labtool.sim.Frame` of a :class:`LabState`) and
+    :meth:`scaled`.
+    """
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        *,
+        roles: Mapping[str, str],
+        axes: Mapping[str, float] | None = None,
+        projector=None,
+    ) -> None:
+        bad = {k: v for k, v in roles.items() if v not in ROLES}
+        if bad:
+            raise ValueError(f"unknown rig axis roles {bad}; use {ROLES}")
+        self.camera = camera
+        self.roles = dict(roles)
+        self.projector = projector
+        self._lock = threading.Lock()
+        self._axes = {name: 0.0 for name in self.roles} | dict(axes or {})
+        self._projector_image: np.ndarray | None = None
+        self._projector_frame = 0
+
+    # -- state ------------------------------------------------------------------------------
+    def set_axes(self, positions: Mapping[str, float]) -> None:
+        """Move the rig (axis units; axes without a role are ignored). Thread-safe."""
+        with self._lock:
+            self._axes.update({k: float(v) for k, v in positions.items() if k in self.roles})
+
+    def show(self, image: np.ndarray, counter: int) -> None:
+        """Put a projector image (uint8, the projector's resolution) up, with its frame counter."""
+        img = np.asarray(image, np.float32) / 255.0
+        img.setflags(write=False)
+        with self._lock:
+            self._projector_image = img
+            self._projector_frame = counter
+
+    def snapshot(self) -> LabState:
+        """The current state, taken atomically."""
+        with self._lock:
+            return LabState(dict(self._axes), self._projector_image, self._projector_frame)
+
+    @abstractmethod
+    def render(
+        self, state: LabState, *, exposure_scale: float = 1.0, rng: np.random.Generator | None = None
+    ) -> Frame:
+        """The frame the camera sees in ``state``: exposure ``exposure_scale`` times the reference,
+        sensor noise drawn from ``rng``; ``frame.truth`` is the ground truth."""
+
+    @abstractmethod
+    def scaled(self, factor: float) -> LabBase:
+        """A new lab (its own state, starting from this one's rig axes) seen by a camera with
+        ``factor`` times the resolution and the same field of view: for fast tests."""
+
+
+class SimLab(LabBase):
     """The simulated lab shared by the sim camera, projector and rig.
 
     Parameters
@@ -122,43 +204,15 @@ class SimLab:
         clutter_seed: int | None = None,
         ambient: float = 1.0,
     ) -> None:
-        bad = {k: v for k, v in roles.items() if v not in ROLES}
-        if bad:
-            raise ValueError(f"unknown rig axis roles {bad}; use {ROLES}")
-        self.camera = camera
+        super().__init__(camera, roles=roles, axes=axes, projector=projector)
         self.layout = layout
-        self.roles = dict(roles)
         self.R_cam_rig = np.diag([1.0, -1.0, -1.0]) if R_cam_rig is None else np.asarray(R_cam_rig, float)
         self.t_cam_rig = np.asarray(t_cam_rig, float)
         self.R_stage_target = np.eye(3) if R_stage_target is None else np.asarray(R_stage_target, float)
         self.t_stage_target = np.asarray(t_stage_target, float)
-        self.projector = projector
         self.settings = settings or RenderSettings()
         self.clutter_seed = clutter_seed
         self.ambient = ambient
-        self._lock = threading.Lock()
-        self._axes = {name: 0.0 for name in self.roles} | dict(axes or {})
-        self._projector_image: np.ndarray | None = None
-        self._projector_frame = 0
-
-    # -- state ------------------------------------------------------------------------------
-    def set_axes(self, positions: Mapping[str, float]) -> None:
-        """Move the rig (axis units; axes without a role are ignored). Thread-safe."""
-        with self._lock:
-            self._axes.update({k: float(v) for k, v in positions.items() if k in self.roles})
-
-    def show(self, image: np.ndarray, counter: int) -> None:
-        """Put a projector image (uint8, the projector's resolution) up, with its frame counter."""
-        img = np.asarray(image, np.float32) / 255.0
-        img.setflags(write=False)
-        with self._lock:
-            self._projector_image = img
-            self._projector_frame = counter
-
-    def snapshot(self) -> LabState:
-        """The current state, taken atomically."""
-        with self._lock:
-            return LabState(dict(self._axes), self._projector_image, self._projector_frame)
 
     # -- geometry and rendering -------------------------------------------------------------
     def target_pose(self, axes: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -187,13 +241,8 @@ class SimLab:
     def scaled(self, factor: float) -> SimLab:
         """A new lab (with its own state, starting from this one's) seen by a camera with ``factor``
         times the resolution and the same field of view: for fast tests."""
-        K = self.camera.K.copy()
-        K[:2] *= factor
-        K[:2, 2] = (self.camera.K[:2, 2] + 0.5) * factor - 0.5
-        w, h = self.camera.image_size
-        cam = CameraModel(K, self.camera.dist, (round(w * factor), round(h * factor)))
         return SimLab(
-            cam,
+            scaled_camera(self.camera, factor),
             self.layout,
             roles=self.roles,
             R_cam_rig=self.R_cam_rig,
