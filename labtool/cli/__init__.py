@@ -19,11 +19,15 @@ from .pattern import pattern_app
 from .review import register as register_review
 from .run import register as register_run
 from .sim import sim_app
+from .tui import DEFAULT_SESSION_DIR
+from .tui import register as register_tui
+from .tui import tui as _tui_command
 
 app = typer.Typer(
     name="labtool",
     help="Acquisition and calibration for active vision rigs: patterns, calibration, recipes.",
-    no_args_is_help=True,
+    no_args_is_help=False,
+    invoke_without_command=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
@@ -34,6 +38,14 @@ app.add_typer(sim_app, name="sim")
 app.add_typer(devices_app, name="devices")
 register_run(app)
 register_review(app)
+register_tui(app)
+
+
+@app.callback(invoke_without_command=True)
+def _default(ctx: typer.Context) -> None:
+    """Acquisition and calibration for active vision rigs. With no command, the terminal UI starts."""
+    if ctx.invoked_subcommand is None:
+        _tui_command(devices="sim", recipe=None, session_dir=DEFAULT_SESSION_DIR, resume=None, seed=0)
 
 
 def main() -> None:

@@ -27,19 +27,22 @@ def _load_answers(path: Path | None) -> dict:
         raise InputError(f"{path}: TOML syntax error: {exc}") from None
 
 
-def _run_engine(engine) -> object:
-    """Run the engine in a worker thread so Ctrl-C can cancel it cleanly (the rig is stopped)."""
+def _in_thread(fn) -> object:
+    """Run ``fn`` in a worker thread so Ctrl-C can cancel the run cleanly (the rig is stopped)."""
     out: dict = {}
-    t = threading.Thread(target=lambda: out.setdefault("stop", engine.run()), name="labtool engine")
+    t = threading.Thread(target=lambda: out.setdefault("value", fn()), name="labtool engine")
     t.start()
     try:
         while t.is_alive():
             t.join(0.2)
     except KeyboardInterrupt:
         print("labtool: interrupted, stopping (the session stays resumable)", file=sys.stderr)
-        engine.cancel.set()
+        _CANCEL.set()
         t.join()
-    return out["stop"]
+    return out["value"]
+
+
+_CANCEL = threading.Event()
 
 
 def run(
@@ -79,73 +82,44 @@ def run(
 def _run(
     recipe, headless, devices, answers, session_dir, resume, seed, name, as_json, no_record, quiet
 ) -> None:
-    from devices.factory import build_devices
-
-    from ..recipe import Engine, HeadlessAnswerer, load_recipe, parse_recipe
-    from ..session import Session
+    from .. import runner
+    from ..recipe import HeadlessAnswerer
     from .printer import HeadlessPrinter
 
     if not headless:
-        raise InputError("the terminal UI is not part of this build yet", advice="add --headless")
+        from .tui import _tui
+
+        _tui(devices, recipe, session_dir, resume, seed)
+        return
     if resume is not None:
-        session = Session.open(resume)
-        rec = parse_recipe(session.recipe_text, str(resume / "recipe.toml"))
-        profile_name = session.data["profile"]
-        if session.data.get("status") == "done":
-            raise SessionError(
-                f"{resume}: the session is already complete", advice="use `labtool resolve` to re-solve"
-            )
+        plan = runner.resume_session(resume)
+    elif recipe is None:
+        raise InputError("give a recipe file or --resume SESSION")
     else:
-        if recipe is None:
-            raise InputError("give a recipe file or --resume SESSION")
-        rec, text = load_recipe(recipe)
-        profile_name = devices
-        session = Session.create(
-            session_dir,
-            recipe,
-            text,
-            rec.recipe.name,
-            profile=profile_name,
-            seed=seed,
-            command=" ".join(sys.argv),
-            name=name,
-        )
+        plan = runner.new_session(recipe, session_dir, devices, seed=seed, name=name)
     printer = HeadlessPrinter(quiet=quiet)
-    devs = build_devices(profile_name)
-    cam = devs.camera
-    if cam is not None and hasattr(cam, "seed"):
-        cam.seed = session.seed
-    with devs:
-        engine = Engine(
-            rec,
-            session,
-            devs,
-            answerer=HeadlessAnswerer(_load_answers(answers)),
-            subscribers=[printer],
-            resumed=resume is not None,
+    answerer = HeadlessAnswerer(_load_answers(answers))
+    _CANCEL.clear()
+    out = _in_thread(
+        lambda: runner.run_recipe(
+            plan, answerer=answerer, subscribers=[printer], cancel=_CANCEL, record=not no_record
         )
-        stop = _run_engine(engine)
-    if not no_record:
-        _record(session.root, printer)
+    )
+    if out.recording is not None:
+        printer.console.print(f"recording: {out.recording}", highlight=False)
+    elif out.recording_error:
+        printer.console.print(f"warning: no recording written: {out.recording_error}", highlight=False)
+    stop = out.stop
     printer.summary(stop)
     if as_json:
-        out = {"status": stop.exit_status, "reason": stop.reason, "session": str(session.root)}
+        result = {"status": stop.exit_status, "reason": stop.reason, "session": str(plan.session.root)}
         if printer.result:
-            out["calibration"] = printer.result
-        typer.echo(json.dumps(out, indent=2))
+            result["calibration"] = printer.result
+        typer.echo(json.dumps(result, indent=2))
     if stop.exit_status == "abort":
         raise typer.Exit(130)
     if stop.exit_status == "fail":
-        raise engine.error  # reported as one line with its exit code
-
-
-def _record(root: Path, printer) -> None:
-    try:
-        from ..record import write_recording
-    except ImportError:  # pragma: no cover - record.py is part of the package
-        return
-    path = write_recording(root)
-    printer.console.print(f"recording: {path}", highlight=False)
+        raise out.error  # reported as one line with its exit code
 
 
 def resolve(

@@ -1,0 +1,178 @@
+"""One recipe run from start to end, shared by the headless CLI and the TUI.
+
+The flow (the same for every face): open or create the session, build the devices of its profile
+(the sim camera seeded from the session), run the :class:`~labtool.recipe.Engine` with the
+caller's answerer, subscribers and cancel event, close the devices, regenerate the recording.
+Nothing here prints or knows about Textual or typer; the caller runs :func:`run_recipe` in a
+thread and reacts to the events.
+
+    >>> plan = new_session("recipes/dodecagon-intrinsics.toml", "sessions", "sim")  # doctest: +SKIP
+    >>> outcome = run_recipe(plan, answerer=HeadlessAnswerer(), subscribers=[print])  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import LabtoolError, SessionError
+from .recipe import Engine, Recipe, load_recipe, parse_recipe
+from .recipe import events as ev
+from .recipe.context import Answerer
+from .session import Session
+
+SIM_SCALE_KEY = "sim_scale"
+"""``session.json`` key of the sim camera's resolution factor (stored only when it is not 1)."""
+
+
+@dataclass
+class RunPlan:
+    """What to run: the validated ``recipe``, its ``session``, the device ``profile`` (a name, a
+    path or a :class:`devices.profiles.Profile`), the sim camera's resolution factor and whether
+    this continues an interrupted session."""
+
+    recipe: Recipe
+    session: Session
+    profile: Any
+    sim_scale: float = 1.0
+    resumed: bool = False
+
+
+@dataclass
+class RunOutcome:
+    """How a run ended: the final event, the engine's error (``fail`` only) and the recording
+    (None when not written; ``recording_error`` says why if writing it failed)."""
+
+    stop: ev.RunStop
+    error: LabtoolError | None
+    recording: Path | None = None
+    recording_error: str = ""
+
+
+def profile_name(profile: Any) -> str:
+    """The name stored in the session for ``profile`` (a name, a path or a Profile)."""
+    name = getattr(profile, "name", None)
+    return str(name) if name else str(profile or "sim")
+
+
+def new_session(
+    recipe_path: str | Path,
+    session_dir: str | Path,
+    profile: Any = "sim",
+    *,
+    seed: int = 0,
+    name: str | None = None,
+    command: str | None = None,
+    sim_scale: float = 1.0,
+) -> RunPlan:
+    """Validate the recipe file and create its session folder under ``session_dir``.
+
+    Raises :class:`~labtool.errors.RecipeError` for a bad recipe.
+    """
+    recipe, text = load_recipe(recipe_path)
+    session = Session.create(
+        Path(session_dir),
+        Path(recipe_path),
+        text,
+        recipe.recipe.name,
+        profile=profile_name(profile),
+        seed=seed,
+        command=" ".join(sys.argv) if command is None else command,
+        name=name,
+    )
+    if sim_scale != 1.0:
+        session.data[SIM_SCALE_KEY] = float(sim_scale)
+        session.save()
+    return RunPlan(recipe, session, profile, sim_scale)
+
+
+def resume_session(root: str | Path, profile: Any = None) -> RunPlan:
+    """Reopen an interrupted session; the profile defaults to the one stored in it.
+
+    Raises :class:`~labtool.errors.SessionError` if the folder is no session or it is complete.
+    """
+    root = Path(root)
+    session = Session.open(root)
+    if session.data.get("status") == "done":
+        raise SessionError(
+            f"{root}: the session is already complete", advice="use `labtool resolve` to re-solve"
+        )
+    recipe = parse_recipe(session.recipe_text, str(root / "recipe.toml"))
+    scale = float(session.data.get(SIM_SCALE_KEY, 1.0))
+    return RunPlan(recipe, session, profile or session.data["profile"], scale, resumed=True)
+
+
+def build_run_devices(plan: RunPlan) -> Any:
+    """The (closed) :class:`devices.factory.DeviceSet` of the plan, the sim camera seeded from the
+    session so that a run is repeatable."""
+    from devices.factory import build_devices
+
+    devs = build_devices(plan.profile, sim_scale=plan.sim_scale)
+    cam = devs.camera
+    if cam is not None and hasattr(cam, "seed"):
+        cam.seed = plan.session.seed
+    return devs
+
+
+def run_recipe(
+    plan: RunPlan,
+    *,
+    answerer: Answerer,
+    subscribers: list[Callable[[ev.Event], None]],
+    cancel: threading.Event | None = None,
+    devices: Any = None,
+    record: bool = True,
+    on_devices: Callable[[Any], None] | None = None,
+) -> RunOutcome:
+    """Run the plan synchronously (call it from a worker thread).
+
+    ``devices`` is a closed DeviceSet (default :func:`build_run_devices`); it is opened here and
+    always closed again. ``on_devices(devs)`` is called once they are open (e.g. so a frontend can
+    stop the rig). A device that fails to open ends the run as ``fail`` with that error, like any
+    failing step. The recording is regenerated from the store at the end (``record``).
+    """
+    devs = devices if devices is not None else build_run_devices(plan)
+    engine = Engine(
+        plan.recipe,
+        plan.session,
+        devs,
+        answerer=answerer,
+        cancel=cancel,
+        subscribers=subscribers,
+        resumed=plan.resumed,
+    )
+    try:
+        devs.open()
+    except LabtoolError as exc:
+        return _failed_to_open(engine, exc)
+    try:
+        if on_devices is not None:
+            on_devices(devs)
+        stop = engine.run()
+    finally:
+        devs.close()
+    outcome = RunOutcome(stop, engine.error)
+    if record:
+        try:
+            from .record import write_recording
+
+            outcome.recording = write_recording(plan.session.root)
+        except (LabtoolError, OSError) as exc:
+            outcome.recording_error = str(exc)
+    return outcome
+
+
+def _failed_to_open(engine: Engine, exc: LabtoolError) -> RunOutcome:
+    """End the run before its first step: the devices did not open."""
+    engine.error = exc
+    engine.emit(ev.Error(run_uid=engine.run_uid, step="", text=str(exc), error_type=type(exc).__name__))
+    engine.session.set_status("failed", str(exc))
+    stop = ev.RunStop(
+        run_uid=engine.run_uid, exit_status="fail", reason=str(exc), session=str(engine.session.root)
+    )
+    engine.emit(stop)
+    return RunOutcome(stop, exc)

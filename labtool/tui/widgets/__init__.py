@@ -1,0 +1,1 @@
+"""The widgets of the labtool TUI (one module each, each with its DEFAULT_CSS)."""
