@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import os
+
+# Numerical work here is many small decompositions: BLAS threads only oversubscribe the cores
+# (a 4800x68 SVD ran 12x slower with them on a loaded 2-core machine). Set before numpy loads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import pytest
 from labtest_support import ACCEPTANCE_NOISE
 

@@ -7,7 +7,10 @@ The cost sums, in pixels,
   along the projected side's normal (a side bends under lens distortion, so it is projected
   point by point). Each edge point's foot on the side is found by back-projecting it through the
   current model; the foot is then held fixed for one solve, which leaves the normal distance
-  unchanged to first order, and re-computed in an outer loop.
+  unchanged to first order, and re-computed in an outer loop;
+* likewise, the distance of every edge point of a target *circle* to the projected circle, with
+  the foot (an angle on the circle) found by back-projection at every evaluation of the cost
+  (circle-based targets, book 3.3-3.4).
 
 scipy's ``least_squares`` (trust-region reflective, exact trust-region solves) is used with a
 robust loss and a forward-difference Jacobian that exploits its block structure (each view's
@@ -52,22 +55,29 @@ class RefineOptions:
 
 @dataclass
 class TargetObservation:
-    """One view: image positions of the model points and the edge points of each side.
+    """One view: image positions of the model points and the edge points of each side and circle.
 
-    points: (P, 2) px, matching ``PlanarTarget.points`` row for row.
+    points: (P, 2) px, matching ``PlanarTarget.points`` row for row (P may be 0).
     edge_points: per side of ``PlanarTarget.sides``, (M_k, 2) px.
+    circle_points: per circle of ``PlanarTarget.circles``, (M_c, 2) px (empty list: none seen).
     """
 
     points: np.ndarray
     edge_points: list[np.ndarray] = field(default_factory=list)
+    circle_points: list[np.ndarray] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
 class PlanarTarget:
-    """Model of a planar target: points (P, 2) mm and sides as index pairs into ``points``."""
+    """Model of a planar target (mm, target frame ``Z = 0``).
+
+    points: (P, 2) model points (P may be 0); sides: straight sides as index pairs into
+    ``points``; circles: ``((cx, cy), radius)`` of each circle whose edge points are observed.
+    """
 
     points: np.ndarray
     sides: tuple[tuple[int, int], ...]
+    circles: tuple[tuple[tuple[float, float], float], ...] = ()
 
 
 @dataclass
@@ -178,6 +188,13 @@ def _feet(cam, poses, target, observations) -> list[list[np.ndarray]]:
     return feet
 
 
+def _circle_points(obs: TargetObservation, n_circles: int) -> list[np.ndarray]:
+    """The observation's edge points per target circle, empty arrays where none were given."""
+    return [
+        obs.circle_points[k] if k < len(obs.circle_points) else np.zeros((0, 2)) for k in range(n_circles)
+    ]
+
+
 def refine_planar(
     camera: CameraModel,
     poses: list[tuple[np.ndarray, np.ndarray]],
@@ -200,7 +217,14 @@ def refine_planar(
     sides = [(target.points[i], target.points[j]) for i, j in target.sides]
     # Residuals of view v depend on the globals and on pose v only: a forward-difference
     # Jacobian needs one evaluation per global parameter and six for all the poses together.
-    counts = [2 * len(o.points) + sum(len(e) for e in o.edge_points) for o in observations]
+    circles = [(np.asarray(c, float), float(r)) for c, r in target.circles]
+    circle_obs = [_circle_points(o, len(circles)) for o in observations]
+    counts = [
+        2 * len(o.points) + sum(len(e) for e in o.edge_points) + sum(map(len, c))
+        for o, c in zip(observations, circle_obs, strict=True)
+    ]
+    if sum(counts) == 0:
+        raise DegenerateInputError("the views hold no points to refine on")
     n_res = int(sum(counts))
     row_start = np.concatenate([[0], np.cumsum(counts)]).astype(int)
     feet = _feet(camera, poses, target, observations)
@@ -220,6 +244,21 @@ def refine_planar(
                 eps = 1e-3 * (B - A)
                 f = _project(K, dist, R, t, F)
                 tang = _project(K, dist, R, t, F + eps) - _project(K, dist, R, t, F - eps)
+                nrm = np.c_[-tang[:, 1], tang[:, 0]] / np.linalg.norm(tang, axis=1)[:, None]
+                res_e.append(np.einsum("ij,ij->i", pts - f, nrm))
+                pts_e.append(pts)
+            for (C, r), pts in zip(circles, circle_obs[v], strict=True):
+                if len(pts) == 0:
+                    continue
+                # the foot on a circle follows the parameters (back-projection inside the cost):
+                # fixed feet would let the in-plane rotation about a single centre slide the
+                # feet along the circle, where a normal distance no longer measures the gap
+                d = _back_project(cam, R, t, pts) - C
+                phi = np.nan_to_num(np.arctan2(d[:, 1], d[:, 0]))
+                eps = 1e-4
+                F = [C + r * np.c_[np.cos(phi + e), np.sin(phi + e)] for e in (0.0, eps, -eps)]
+                f, fp, fm = (_project(K, dist, R, t, X) for X in F)
+                tang = fp - fm
                 nrm = np.c_[-tang[:, 1], tang[:, 0]] / np.linalg.norm(tang, axis=1)[:, None]
                 res_e.append(np.einsum("ij,ij->i", pts - f, nrm))
                 pts_e.append(pts)

@@ -22,6 +22,7 @@ from .sim import sim_app
 from .tui import DEFAULT_SESSION_DIR
 from .tui import register as register_tui
 from .tui import tui as _tui_command
+from .undistort import register as register_undistort
 
 app = typer.Typer(
     name="labtool",
@@ -39,6 +40,7 @@ app.add_typer(devices_app, name="devices")
 register_run(app)
 register_review(app)
 register_tui(app)
+register_undistort(app)
 
 
 @app.callback(invoke_without_command=True)

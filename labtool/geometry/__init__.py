@@ -3,6 +3,15 @@
 Call as ``from labtool import geometry as g; g.fit_conic(points)``.
 """
 
+from .conic_pencil import (
+    ConcentricSolution,
+    ConicIntersection,
+    concentric_centre,
+    conic_normaliser,
+    intersect_conics,
+    intersect_conics_quartic,
+    split_degenerate_conic,
+)
 from .conics import (
     conic_from_coefficients,
     conic_from_ellipse,
@@ -41,6 +50,8 @@ from .rotations import (
 from .vanishing import vanishing_line, vanishing_point
 
 __all__ = [
+    "ConcentricSolution",
+    "ConicIntersection",
     "IACSolution",
     "K_from_iac",
     "K_from_iac_closed_form",
@@ -48,8 +59,10 @@ __all__ = [
     "angle_between_rotations",
     "apply_homography",
     "circular_point_rows",
+    "concentric_centre",
     "conic_from_coefficients",
     "conic_from_ellipse",
+    "conic_normaliser",
     "ellipse_centre",
     "ellipse_parameters",
     "fit_conic",
@@ -59,6 +72,8 @@ __all__ = [
     "hartley_normalisation",
     "homography_dlt",
     "iac_from_K",
+    "intersect_conics",
+    "intersect_conics_quartic",
     "intersect_line_conic",
     "intersect_lines",
     "is_ellipse",
@@ -73,6 +88,7 @@ __all__ = [
     "sample_ellipse",
     "sampson_distance",
     "solve_iac",
+    "split_degenerate_conic",
     "theta_to_matrix",
     "to_homogeneous",
     "transform_conic",

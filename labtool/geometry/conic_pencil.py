@@ -30,32 +30,7 @@ import scipy.linalg
 
 from .._checks import check_shape
 from ..errors import DegenerateInputError
-from .conics import conic_from_coefficients, ellipse_parameters, fit_conic, intersect_line_conic, is_ellipse
-from .conics import normalise_conic as _normalise_conic
-from .homogeneous import hartley_normalisation
-
-
-def fit_conic_thin(points: np.ndarray, *, ellipse: bool = False) -> np.ndarray:
-    """:func:`labtool.geometry.fit_conic` (Hartley-normalised, book eq. 3.5) with a thin SVD.
-
-    Identical result; the design matrix is factorised with ``full_matrices=False``, which costs
-    O(N) instead of O(N^2) for N points (edge-point fits have thousands). With ``ellipse``,
-    raises :class:`DegenerateInputError` if the fit is not an ellipse.
-    """
-    check_shape(points, ("N", 2), "points")
-    if len(points) < 6:
-        E = fit_conic(points)
-    else:
-        P = np.asarray(points, float)
-        T = hartley_normalisation(P)
-        q = P @ T[:2, :2].T + T[:2, 2]
-        u, v = q[:, 0], q[:, 1]
-        A = np.column_stack([u * u, v * v, np.ones_like(u), 2 * u * v, 2 * u, 2 * v])
-        _, _, vt = np.linalg.svd(A, full_matrices=False)
-        E = _normalise_conic(T.T @ conic_from_coefficients(*vt[-1]) @ T)
-    if ellipse and not is_ellipse(E):
-        raise DegenerateInputError("the fitted conic is not an ellipse")
-    return E
+from .conics import ellipse_parameters, intersect_line_conic, is_ellipse
 
 
 def conic_normaliser(*conics: np.ndarray) -> np.ndarray:
@@ -252,7 +227,9 @@ def intersect_conics_quartic(E1: np.ndarray, E2: np.ndarray) -> np.ndarray:
             Bv, Cv = np.polyval([c1, d1], v), np.polyval([b1, e1, f1], v)
             disc = np.sqrt(Bv * Bv - 4 * a1 * Cv + 0j)
             us = [(-Bv + disc) / (2 * a1), (-Bv - disc) / (2 * a1)]
-            u = min(us, key=lambda x: abs(a2 * x * x + np.polyval([c2, d2], v) * x + np.polyval([b2, e2, f2], v)))
+            u = min(
+                us, key=lambda x: abs(a2 * x * x + np.polyval([c2, d2], v) * x + np.polyval([b2, e2, f2], v))
+            )
         out.append((u, v))
     uv = np.array(out, complex)
     Ti = np.linalg.inv(T)
@@ -312,7 +289,9 @@ def concentric_centre(E1: np.ndarray, E2: np.ndarray) -> ConcentricSolution:
     c = np.real(V[:, k] * np.exp(-1j * np.angle(V[np.argmax(np.abs(V[:, k])), k])))
     c = np.linalg.inv(T) @ c
     if abs(c[2]) < 1e-12 * np.linalg.norm(c):
-        raise DegenerateInputError("the imaged centre lies at infinity: the ellipses are not concentric circles")
+        raise DegenerateInputError(
+            "the imaged centre lies at infinity: the ellipses are not concentric circles"
+        )
     c = c / c[2]
     l1, l2 = np.asarray(E1, float) @ c, np.asarray(E2, float) @ c
     l1, l2 = l1 / np.linalg.norm(l1), l2 / np.linalg.norm(l2)

@@ -24,23 +24,53 @@ class _Step(BaseModel):
     help: str = Field("", description="operator help for this step (shown on '?')")
 
 
+PATTERN_STYLES = {
+    "dodecagon": (None,),
+    "concentric": (None, "annulus", "outlines"),
+    "intersecting-circles": (None, "discs", "outlines"),
+}
+
+
 class PrintPatternStep(_Step):
-    """Write the printable pattern and ask the operator to confirm the printed scale."""
+    """Write the printable pattern and ask the operator to confirm the printed scale.
+
+    ``circumradius_mm``, ``extended_edges``, ``edge_width_mm``: the dodecagon (book 3.2, 3.5).
+    ``outer_radius_mm``, ``ratio``: the concentric circles (3.4). ``radius_mm``, ``radius2_mm``,
+    ``centre_distance_mm``: the intersecting circles (3.3). ``style``, ``stroke_mm``: the circle
+    patterns' drawing (default: annulus / discs).
+    """
 
     kind: Literal["print_pattern"]
-    pattern: Literal["dodecagon"] = "dodecagon"
+    pattern: Literal["dodecagon", "concentric", "intersecting-circles"] = "dodecagon"
     circumradius_mm: float = Field(80.0, gt=0, le=200)
     paper: Literal["a4", "letter", "a3"] = "a4"
     extended_edges: bool = False
+    edge_width_mm: float = Field(0.6, ge=0.2, le=3.0)
+    outer_radius_mm: float = Field(60.0, gt=0, le=200)
+    ratio: float = Field(3.0, gt=1.05, le=20)
+    radius_mm: float = Field(50.0, gt=0, le=200)
+    radius2_mm: float | None = Field(None, gt=0, le=200)
+    centre_distance_mm: float = Field(60.0, gt=0, le=400)
+    style: Literal["annulus", "discs", "outlines"] | None = None
+    stroke_mm: float = Field(2.0, gt=0, le=10)
     output: str = Field("pattern.pdf", pattern=r"^[^/\\]+\.(pdf|svg|png)$")
     confirm_scale: bool = True
+
+    @model_validator(mode="after")
+    def _style(self) -> PrintPatternStep:
+        if self.style not in PATTERN_STYLES[self.pattern]:
+            allowed = ", ".join(repr(x) for x in PATTERN_STYLES[self.pattern] if x) or "none"
+            raise ValueError(
+                f"style {self.style!r} does not apply to the {self.pattern} pattern (allowed: {allowed})"
+            )
+        return self
 
 
 class CaptureViewsStep(_Step):
     """Capture views of the pattern: by the operator (``manual``) or by a rig sweep."""
 
     kind: Literal["capture_views"]
-    pattern: Literal["dodecagon"] = "dodecagon"
+    pattern: Literal["dodecagon", "extended-edges", "concentric", "intersecting-circles"] = "dodecagon"
     count: int = Field(12, ge=1, le=500)
     mode: Literal["manual", "rig_sweep"] = "rig_sweep"
     tilt_deg: tuple[float, float] = (25.0, 50.0)
@@ -59,7 +89,7 @@ class SolveStep(_Step):
     """Calibrate from the captured views."""
 
     kind: Literal["solve"]
-    method: Literal["dodecagon"] = "dodecagon"
+    method: Literal["dodecagon", "concentric", "intersecting-circles", "lines"] = "dodecagon"
     views_from: str = Field("capture", description="id of the capture step")
     fix_skew: bool = True
     k3: bool = False

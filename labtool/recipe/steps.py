@@ -15,12 +15,33 @@ from .context import RunContext
 from .schema import CaptureViewsStep, PrintPatternStep, SaveStep, SolveStep
 
 
+def _print_layout(step: PrintPatternStep, paper: str | None = None, scale: float = 1.0):
+    """The layout a print step writes (``paper=None``: the pattern model only), sizes times ``scale``."""
+    from ..patterns.circles import concentric_layout, intersecting_circles_layout
+    from ..patterns.dodecagon import dodecagon_layout
+
+    if step.pattern == "concentric":
+        return concentric_layout(
+            step.outer_radius_mm * scale, step.ratio, paper, style=step.style or "annulus",
+            stroke_mm=step.stroke_mm * scale,
+        )
+    if step.pattern == "intersecting-circles":
+        return intersecting_circles_layout(
+            step.radius_mm * scale, step.centre_distance_mm * scale, paper,
+            radius2_mm=None if step.radius2_mm is None else step.radius2_mm * scale,
+            style=step.style or "discs", stroke_mm=step.stroke_mm * scale,
+        )
+    return dodecagon_layout(
+        step.circumradius_mm, paper or step.paper, extended_edges=step.extended_edges,
+        edge_width_mm=step.edge_width_mm,
+    )
+
+
 def run_print_pattern(ctx: RunContext, step: PrintPatternStep) -> dict[str, Any]:
     """Write the pattern into the session folder and confirm the printed scale."""
-    from ..patterns.dodecagon import dodecagon_layout
     from ..patterns.writers import write_layout
 
-    layout = dodecagon_layout(step.circumradius_mm, step.paper, extended_edges=step.extended_edges)
+    layout = _print_layout(step, step.paper)
     path = write_layout(layout, ctx.session.root / step.output)
     ctx.instruct(
         f"Print {path.name} at 100 % scale (no fit-to-page) on matte paper and fix it flat to a rigid "
@@ -39,13 +60,61 @@ def run_print_pattern(ctx: RunContext, step: PrintPatternStep) -> dict[str, Any]
         scale = measured / 100.0
         if abs(scale - 1) > 0.005:
             ctx.warn(f"the printer scaled the pattern by {100 * (scale - 1):+.1f} %; using the measured size")
-    return {"file": path.name, "circumradius_mm": step.circumradius_mm * scale, "scale": scale}
+    if step.pattern == "dodecagon":
+        return {"file": path.name, "circumradius_mm": step.circumradius_mm * scale, "scale": scale}
+    # circle patterns: the measured geometry, for the detection and the solve
+    return {"file": path.name, "scale": scale, "pattern": step.pattern,
+            "layout": _print_layout(step, None, scale).parameters}
+
+
+def _circle_layout(ctx: RunContext, pattern: str):
+    """The circle pattern's model: from the print step that wrote it (measured scale), else the
+    pattern's defaults."""
+    from ..patterns.circles import concentric_layout, intersecting_circles_layout
+    from ..patterns.layout import Layout
+
+    for state in ctx.session.data["steps"].values():
+        if state.get("pattern") == pattern and "layout" in state:
+            return Layout(pattern, (0.0, 0.0), (0.0, 0.0), (), parameters=state["layout"])
+    if pattern == "concentric":
+        return concentric_layout(paper=None)
+    return intersecting_circles_layout(paper=None)
+
+
+def _detect_other(ctx: RunContext, step: CaptureViewsStep, image) -> tuple[bool, str, dict, list, int]:
+    """Detection for the non-dodecagon patterns: (ok, reason, features, points, n_edge_points)."""
+    if step.pattern == "extended-edges":
+        from ..detect.lines import detect_extended_edges
+
+        det = detect_extended_edges(image)
+        feats = {"lines": [{"name": ln.name, "central": ln.central, "outer": ln.outer} for ln in det.lines]}
+        return det.ok, det.reason, feats, det.vertices.tolist(), sum(len(ln.outer) for ln in det.lines)
+    from ..calib.circles import identify_intersecting
+    from ..calib.concentric import identify_concentric
+    from ..detect.ellipses import detect_ellipses
+
+    edges = _circle_layout(ctx, step.pattern).parameters["edges"]
+    det = detect_ellipses(image)
+    identify = identify_concentric if step.pattern == "concentric" else identify_intersecting
+    pts, reason = identify(det.ellipses, edges) if det.ok else (None, det.reason)
+    feats = {"edge_points": pts or []}
+    centres = [np.mean(p, axis=0).tolist() for p in pts or []]
+    return pts is not None, reason, feats, centres, sum(map(len, pts or []))
 
 
 def _detect_and_store(ctx: RunContext, step: CaptureViewsStep, rec) -> bool:
     from ..detect.polygon import detect_polygon
 
     image = ctx.session.read_frame(rec)  # what is on disk is what is processed
+    if step.pattern != "dodecagon":
+        ok, reason, feats, points, n_edge = _detect_other(ctx, step, image)
+        ctx.session.write_features(rec, {"ok": ok, "reason": reason, **feats})
+        if ok:
+            ctx.emit(ev.FeaturesFound(run_uid=ctx.run_uid, step=step.id, index=rec.index, points=points,
+                                      n_edge_points=int(n_edge)))
+        else:
+            ctx.emit(ev.ViewRejected(run_uid=ctx.run_uid, step=step.id, index=rec.index, reason=reason))
+        return ok
     det = detect_polygon(image)
     ctx.session.write_features(
         rec,
@@ -69,6 +138,14 @@ def _detect_and_store(ctx: RunContext, step: CaptureViewsStep, rec) -> bool:
     else:
         ctx.emit(ev.ViewRejected(run_uid=ctx.run_uid, step=step.id, index=rec.index, reason=det.reason))
     return det.ok
+
+
+_NAMES = {
+    "dodecagon": "dodecagon",
+    "extended-edges": "sheet with the extended edges",
+    "concentric": "pair of concentric circles",
+    "intersecting-circles": "pair of crossing circles",
+}
 
 
 def _frame_meta(frame) -> dict[str, Any]:
@@ -154,8 +231,9 @@ def run_capture_views(ctx: RunContext, step: CaptureViewsStep) -> dict[str, Any]
         _align_sim_noise(camera, todo[0])
         for index in todo:
             ctx.instruct(
-                f"Move the pattern to a new pose (view {index + 1} of {step.count}): whole dodecagon "
-                "visible, tilted 20-60 degrees, towards a part of the image not yet covered."
+                f"Move the pattern to a new pose (view {index + 1} of {step.count}): whole "
+                f"{_NAMES[step.pattern]} visible, tilted 20-60 degrees, towards a part of the image not yet "
+                "covered."
             )
             ctx.ask(f"capture_{index}", f"Capture view {index + 1}", "action", True)
             store(index, camera.grab(), None, None)
@@ -164,7 +242,8 @@ def run_capture_views(ctx: RunContext, step: CaptureViewsStep) -> dict[str, Any]
     if usable < step.min_usable:
         raise DegenerateInputError(
             f"only {usable} of {step.count} views show the whole pattern, the recipe needs {step.min_usable}",
-            advice="adjust the pattern or the rig so the whole dodecagon stays in view, then resume",
+            advice=f"adjust the pattern or the rig so the whole {_NAMES[step.pattern]} stays in view, "
+            "then resume",
         )
     return {"frames": step.count, "usable": usable, "elapsed_s": round(elapsed, 3)}
 
@@ -174,6 +253,41 @@ def _align_sim_noise(camera, next_index: int) -> None:
     the next view so the frames equal those of an uninterrupted run. No effect on real cameras."""
     if getattr(camera, "deterministic_noise", False):
         camera.frames_grabbed = next_index
+
+
+def _solve_other(ctx: RunContext, step: SolveStep, recs, images, progress) -> dict[str, Any]:
+    """The solve of the concentric, intersecting-circles and lines methods."""
+    from ..calib.refine import RefineOptions
+
+    names = [r.file for r in recs]
+    if step.method == "lines":
+        from ..calib.distortion_lines import calibrate_lines
+        from ..detect.lines import detect_extended_edges
+
+        per_view = []
+        for k, (name, img) in enumerate(zip(names, images, strict=True)):
+            det = detect_extended_edges(img, name=f"{name}/")
+            per_view.append((name, det.lines if det.ok else None, det.reason))
+            progress(f"lines {k + 1}/{len(names)}: {name}", 0.8 * (k + 1) / len(names))
+        size = (int(images[0].shape[1]), int(images[0].shape[0]))
+        data = calibrate_lines(per_view, size).to_dict()
+        ctx.session.write_result("calibration.json", data)
+        ctx.emit(ev.Result(run_uid=ctx.run_uid, step=step.id, data=data))
+        return {"rms_px": data["rms_px"], "used_views": sum(v["used"] for v in data["views"]),
+                "straightness_before_px": data["straightness_rms_px"]["before"]}
+    from ..calib.circles import calibrate_intersecting_images
+    from ..calib.concentric import calibrate_concentric_images
+
+    calibrate = calibrate_concentric_images if step.method == "concentric" else calibrate_intersecting_images
+    result = calibrate(
+        images, names, _circle_layout(ctx, step.method),
+        options=RefineOptions(fix_skew=step.fix_skew, k3=step.k3), refine=step.refine, progress=progress,
+    )
+    data = result.to_dict()
+    ctx.session.write_result("calibration.json", data)
+    ctx.emit(ev.Result(run_uid=ctx.run_uid, step=step.id, data=data))
+    used = sum(v.used for v in result.views)
+    return {"rms_px": result.rms_px, "used_views": used, "K": np.asarray(result.camera.K).tolist()}
 
 
 def run_solve(ctx: RunContext, step: SolveStep) -> dict[str, Any]:
@@ -186,6 +300,8 @@ def run_solve(ctx: RunContext, step: SolveStep) -> dict[str, Any]:
     if not recs:
         raise RecipeError(f"step {step.id}: the step {step.views_from!r} stored no frames")
     images = [session.read_frame(r) for r in recs]
+    if step.method != "dodecagon":
+        return _solve_other(ctx, step, recs, images, lambda msg, frac: ctx.progress(frac, msg))
     radius = (
         session.step_state("print").get("circumradius_mm", 80.0) if "print" in session.data["steps"] else 80.0
     )

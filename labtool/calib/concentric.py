@@ -1,0 +1,268 @@
+"""Camera calibration from two concentric circles (Zhang & Li 3.4).
+
+Per view: the imaged centre ``c`` and the vanishing line ``l`` from the first-order polynomial
+eigenvalue problem ``(sigma E2 - E1) c = 0`` (3.15; :func:`labtool.geometry.conic_pencil.
+concentric_centre`). Then, for every contour point ``m_i`` of either ellipse ``E`` (3.16)-(3.18):
+
+    m_v  = (c x m_i) x l        vanishing point of the radius through m_i
+    m_v' = (E m_i) x l          vanishing point of the tangent at m_i (the polar E m_i; the
+                                printed "E x m_i" is a matrix-vector product, spec [R])
+    m_v^T Theta m_v' = 0        one linear row v(m_v, m_v') on the IAC per point
+
+Only two rows per view are independent, so each row is normalised and several views are used.
+The alternative of 3.2.5 (``rows="circular_points"``) intersects ``l`` with the outer ellipse.
+K follows by SVD and Cholesky, then the same ML refinement as the dodecagon method
+(:func:`labtool.calib.circles.refine_circle_views`).
+
+Conventions: pixels with centres at integer coordinates; poses ``x_cam = R X + t`` (mm).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from .. import geometry as g
+from ..errors import DegenerateInputError, InputError
+from ..geometry.conic_pencil import ConcentricSolution, concentric_centre
+from .circles import CircleView, refine_circle_views, solve_K
+from .polygon import FRONTO_PARALLEL_DIAGONALS, CalibrationResult, image_normaliser, min_views
+from .refine import RefineOptions
+from .views import ViewReport
+
+ROW_KINDS = ("orthogonality", "circular_points")
+
+
+def orthogonality_rows(
+    conics: Sequence[np.ndarray], points: Sequence[np.ndarray], centre: np.ndarray, line: np.ndarray
+) -> np.ndarray:
+    """Rows (M, 6) of (3.18) for contour ``points`` (M_i, 2) on each conic (3, 3), unit norm each.
+
+    ``centre`` (2,) and ``line`` (3,) are the imaged centre and vanishing line, in the same
+    coordinates as the conics and points.
+    """
+    c = np.r_[centre, 1.0]
+    rows = []
+    for E, pts in zip(conics, points, strict=True):
+        m = np.c_[pts, np.ones(len(pts))]
+        mv = np.cross(np.cross(c, m), line)  # (3.16)
+        mvp = np.cross(m @ np.asarray(E, float), line)  # (3.17): E m is the tangent (E symmetric)
+        mv /= np.linalg.norm(mv, axis=1, keepdims=True)
+        mvp /= np.linalg.norm(mvp, axis=1, keepdims=True)
+        for a, b in zip(mv, mvp, strict=True):
+            r = g.v_row(a, b)
+            rows.append(r / np.linalg.norm(r))
+    return np.array(rows)
+
+
+def concentric_view_rows(
+    points: Sequence[np.ndarray], rows: str = "orthogonality", pair: tuple[int, int] = (0, -1)
+) -> tuple[np.ndarray, ConcentricSolution, list[np.ndarray]]:
+    """IAC rows of one view from the contour points (M_i, 2) of its concentric circles.
+
+    The ellipses ``pair`` (default the first and the last, e.g. inner and outer) solve the PEP;
+    the orthogonality rows use the points of every circle. Returns ``(rows, solution, conics)``.
+    Raises :class:`DegenerateInputError` if a fit is not an ellipse or the PEP is degenerate.
+    """
+    if rows not in ROW_KINDS:
+        raise InputError(f"unknown IAC constraint rows {rows!r}", advice=f"use one of {', '.join(ROW_KINDS)}")
+    conics = [g.fit_ellipse(p) for p in points]
+    sol = concentric_centre(conics[pair[0]], conics[pair[1]])
+    if rows == "orthogonality":
+        A = orthogonality_rows(conics, points, sol.centre, sol.vanishing_line)
+    else:
+        m1, _, disc = g.intersect_line_conic(sol.vanishing_line, conics[pair[1]])
+        if disc >= 0:
+            raise DegenerateInputError("the vanishing line meets the ellipse in real points")
+        A = g.circular_point_rows(m1)
+    return A, sol, conics
+
+
+def linear_concentric_calibration(
+    views: Sequence[CircleView],
+    image_size: tuple[int, int],
+    *,
+    zero_skew: bool = True,
+    square_pixels: bool = False,
+    rows: str = "orthogonality",
+) -> tuple[np.ndarray, list[ViewReport], list[np.ndarray | None], list[np.ndarray | None]]:
+    """The book's linear solution (3.4.3): K (3, 3) from all views' concentric circles.
+
+    Returns ``(K, reports, vanishing_lines, centres)`` in pixels (None for an unused view).
+    Raises :class:`DegenerateInputError` with advice when too few views are usable (one view
+    gives two constraints: 3 views for 5 parameters, 2 with zero skew).
+    """
+    T = image_normaliser(image_size)
+    diag = float(np.hypot(*image_size))
+    all_rows, reports, lines, centres = [], [], [], []
+    for view in views:
+        try:
+            A, sol, _ = concentric_view_rows([g.apply_homography(T, p) for p in view.edge_points], rows)
+        except DegenerateInputError as err:
+            reports.append(ViewReport(view.name, False, f"unusable: {err}"))
+            lines.append(None)
+            centres.append(None)
+            continue
+        l = sol.vanishing_line
+        if abs(l[2]) / np.hypot(l[0], l[1]) / T[0, 0] > FRONTO_PARALLEL_DIAGONALS * diag:
+            reports.append(
+                ViewReport(view.name, False, "near fronto-parallel: tilt the pattern 20-60 degrees")
+            )
+            lines.append(None)
+            centres.append(None)
+            continue
+        all_rows.append(A)
+        reports.append(ViewReport(view.name, True))
+        lp = T.T @ l
+        lines.append(lp / np.linalg.norm(lp))
+        centres.append(g.apply_homography(np.linalg.inv(T), sol.centre[None])[0])
+    K = solve_K(all_rows, T, zero_skew=zero_skew, square_pixels=square_pixels)
+    return K, reports, lines, centres
+
+
+def concentric_target(
+    inner_radius_mm: float = 20.0, outer_radius_mm: float = 60.0
+) -> tuple[tuple[tuple[float, float], float], ...]:
+    """The circles of :func:`labtool.patterns.circles.concentric_layout` (inner, outer), mm."""
+    return (((0.0, 0.0), float(inner_radius_mm)), ((0.0, 0.0), float(outer_radius_mm)))
+
+
+def calibrate_concentric(
+    views: Sequence[CircleView],
+    image_size: tuple[int, int],
+    *,
+    circles: Sequence[tuple[tuple[float, float], float]] = concentric_target(),
+    options: RefineOptions = RefineOptions(),
+    refine: bool = True,
+    rows: str = "orthogonality",
+    progress: Callable[[int, float], None] | None = None,
+) -> CalibrationResult:
+    """Calibrate from views of two concentric circles: linear solution (3.4.3), then refinement.
+
+    ``circles`` (mm) must match each view's ``edge_points`` (inner first). Raises
+    :class:`DegenerateInputError` (with advice) when the views do not determine K.
+    """
+    K_lin, reports, lines, _ = linear_concentric_calibration(
+        views, image_size, zero_skew=options.fix_skew, rows=rows
+    )
+    return refine_circle_views(
+        views,
+        K_lin,
+        reports,
+        lines,
+        circles,
+        image_size,
+        method="concentric",
+        options=options,
+        refine=refine,
+        progress=progress,
+    )
+
+
+def identify_concentric(ellipses: list, edges: Sequence[dict]) -> tuple[list[np.ndarray] | None, str]:
+    """The edge points of the pattern's concentric edges, ordered like ``edges``, or a reason.
+
+    ``ellipses``: :class:`labtool.detect.ellipses.DetectedEllipse` list of one image;
+    ``edges``: the layout's ``parameters["edges"]`` (radius and ink side of each edge). The
+    concentric group with as many uninterrupted edges as the pattern, and the same ink sides
+    (inner to outer), is taken; the largest if several.
+    """
+    from ..detect.ellipses import concentric_groups
+
+    want = sorted(edges, key=lambda e: e["radius_mm"])
+    sides = [bool(e["dark_inside"]) for e in want]
+    closed = [e for e in ellipses if e.coverage_deg >= 300]
+    groups = [grp for grp in concentric_groups(closed) if len(grp) >= 2]
+    if not groups:
+        return None, "no concentric circle edges found: is the whole pattern in view?"
+    for grp in groups:
+        if len(grp) == len(want) and [closed[i].dark_inside for i in grp] == sides:
+            return [closed[i].points for i in grp], ""
+    n = max(map(len, groups))
+    return None, (
+        f"found {n} concentric edges whose ink sides do not match the pattern's {len(want)} "
+        "(partly hidden, blurred, or another pattern style)"
+    )
+
+
+def calibrate_concentric_images(
+    images: Sequence[np.ndarray],
+    names: Sequence[str],
+    layout,
+    *,
+    options: RefineOptions = RefineOptions(),
+    refine: bool = True,
+    rows: str = "orthogonality",
+    progress: Callable[[str, float], None] | None = None,
+) -> CalibrationResult:
+    """Detect the concentric pattern (``layout``, e.g. :func:`labtool.patterns.circles.
+    concentric_layout`) in ``images`` and calibrate; views without the pattern keep the reason."""
+    from ..patterns.circles import edge_circles
+
+    edges = layout.parameters["edges"]
+    order = np.argsort([e["radius_mm"] for e in edges])
+    circles = [edge_circles(layout)[i] for i in order]
+
+    def solve(views, size, prog):
+        return calibrate_concentric(
+            views, size, circles=circles, options=options, refine=refine, rows=rows, progress=prog
+        )
+
+    return calibrate_circle_images(
+        images, names, lambda ell: identify_concentric(ell, edges), solve, "concentric", options, progress
+    )
+
+
+def calibrate_circle_images(images, names, identify, solve, label, options, progress) -> CalibrationResult:
+    """Shared image workflow: detect ellipses, identify the pattern's edges, calibrate, report.
+
+    ``identify(ellipses) -> (edge_points | None, reason)``; ``solve(views, image_size, progress)``.
+    Raises :class:`InputError` for mixed image sizes and :class:`DegenerateInputError` (with the
+    first reasons) when too few views show the pattern.
+    """
+    from ..detect.ellipses import detect_ellipses
+
+    size, views, rejected = None, [], []
+    for k, (img, name) in enumerate(zip(images, names, strict=True)):
+        s = (int(img.shape[1]), int(img.shape[0]))
+        if size is None:
+            size = s
+        elif s != size:
+            raise InputError(
+                f"{name}: image size {s[0]}x{s[1]} differs from {size[0]}x{size[1]} of the others",
+                advice="calibrate one camera (one image size) at a time",
+            )
+        det = detect_ellipses(img)
+        pts, reason = identify(det.ellipses) if det.ok else (None, det.reason)
+        if pts is None:
+            rejected.append(ViewReport(name, False, reason))
+        else:
+            views.append(CircleView(name, pts))
+        if progress is not None:
+            progress(f"detected {k + 1}/{len(images)}: {name}", 0.5 * (k + 1) / len(images))
+    if size is None:
+        raise InputError("no images given")
+    need = min_views(zero_skew=options.fix_skew, square_pixels=False)
+    if len(views) < need:
+        detail = "; ".join(f"{r.name}: {r.reason}" for r in rejected[:3])
+        raise DegenerateInputError(
+            f"{len(views)} of {len(names)} images show the whole {label} pattern, need at least {need}"
+            + (f" ({detail}{'; ...' if len(rejected) > 3 else ''})" if detail else ""),
+            advice="capture more views of the whole pattern, tilted 20-60 degrees about different axes",
+        )
+
+    def ref_progress(it: int, rms: float) -> None:
+        if progress is not None:
+            progress(f"refining: iteration {it}, RMS {rms:.4f} px", min(0.99, 0.5 + 0.02 * it))
+
+    result = solve(views, size, ref_progress)
+    by = {
+        v.name: (r, p, q)
+        for v, r, p, q in zip(views, result.views, result.poses, result.residuals, strict=True)
+    }
+    rej = {r.name: r for r in rejected}
+    result.views = [by[n][0] if n in by else rej[n] for n in names]
+    result.poses = [by[n][1] if n in by else None for n in names]
+    result.residuals = [by[n][2] if n in by else None for n in names]
+    return result
