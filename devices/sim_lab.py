@@ -214,6 +214,11 @@ class SimLab(LabBase):
         self.clutter_seed = clutter_seed
         self.ambient = ambient
 
+    def mount_target(self, layout: Layout) -> None:
+        """Fix another printed sheet to the rig's stage (what a recipe printed for this run)."""
+        with self._lock:
+            self.layout = layout
+
     # -- geometry and rendering -------------------------------------------------------------
     def target_pose(self, axes: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
         """``(R_cam_target, t_cam_target)``, ``x_cam = R @ x_target + t`` (mm), at rig ``axes``."""

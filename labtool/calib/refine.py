@@ -38,6 +38,8 @@ class RefineOptions:
     """What the refinement estimates and how.
 
     fix_skew: keep the skew at 0.
+    radial_terms: how many of k1, k2 to estimate (1: k2 held at its initial value; circle targets
+        carry little information on the distortion beyond k1).
     k3: also estimate the sixth-order radial term (else held at its initial value).
     tangential: estimate p1, p2 (else held at 0).
     loss, f_scale_px: scipy robust loss and its scale (px); residuals beyond it are down-weighted.
@@ -45,6 +47,7 @@ class RefineOptions:
     """
 
     fix_skew: bool = True
+    radial_terms: int = 2
     k3: bool = False
     tangential: bool = True
     loss: str = "huber"
@@ -119,9 +122,8 @@ class _Packing:
 
     def __init__(self, options: RefineOptions, n_views: int):
         self.intr_names = ["fx", "fy", "cx", "cy"] + ([] if options.fix_skew else ["skew"])
-        self.dist_names = (
-            ["k1", "k2"] + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
-        )
+        radial = ["k1", "k2"][: options.radial_terms]
+        self.dist_names = radial + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
         self.n_global = len(self.intr_names) + len(self.dist_names)
         self.n_views = n_views
         self.size = self.n_global + 6 * n_views

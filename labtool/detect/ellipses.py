@@ -281,10 +281,11 @@ def _refine(grey, mask, group, config) -> DetectedEllipse | None:
         paper_w = _run_length(mask, sample + 0.5 * nrm, nrm, False)
         dk = float(np.clip(ink_w, 1.0, 6.0))
         br = float(np.clip(paper_w, 1.0, 6.0))
-        off, ok = _edge_offsets(grey, sample, nrm, dk, br, config.min_contrast)
+        off, ok, sigma = _edge_offsets(grey, sample, nrm, dk, br, config.min_contrast, return_blur=True)
         if ok.sum() < 12:
             return None
         edge = sample[ok] + off[ok][:, None] * nrm[ok]
+        edge = _unbend(E, edge, float(np.nanmedian(sigma[ok])))
         E, keep = _robust_fit(edge)
         if E is None:
             return None
@@ -299,6 +300,28 @@ def _refine(grey, mask, group, config) -> DetectedEllipse | None:
     if b < config.min_axis_px or coverage < config.min_coverage_deg:
         return None
     return DetectedEllipse(E, edge, rms, dark_inside, centre, (a, b), angle, coverage)
+
+
+def _unbend(E: np.ndarray, edge: np.ndarray, sigma: float) -> np.ndarray:
+    """Undo the blur's shrinking of a curved edge.
+
+    Blurring a curved edge by a symmetric kernel of variance ``sigma^2`` moves its mid-level
+    contour towards the centre of curvature by ``sigma^2 kappa / 2`` to first order (exact for a
+    Gaussian-blurred disc: the Marcum-Q level set), for a dark disc and a light hole alike. The
+    edge points (N, 2) are moved back outwards along the ellipse ``E``'s normals, with ``kappa`` the
+    ellipse's curvature at each point.
+    """
+    if not np.isfinite(sigma) or sigma <= 0 or sigma > 5:
+        return edge
+    centre, a, b, phi = g.ellipse_parameters(E)
+    c, s = np.cos(phi), np.sin(phi)
+    d = edge - centre
+    x, y = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+    t = np.arctan2(y / b, x / a)
+    kappa = a * b / (a * a * np.sin(t) ** 2 + b * b * np.cos(t) ** 2) ** 1.5
+    grad = (np.c_[edge, np.ones(len(edge))] @ E)[:, :2]
+    out = grad / np.linalg.norm(grad, axis=1, keepdims=True)
+    return edge + (0.5 * sigma**2 * kappa)[:, None] * out
 
 
 def _robust_fit(points: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
@@ -337,13 +360,16 @@ def _edge_offsets(
     paper_px: float,
     min_contrast: float,
     step: float = 0.25,
-) -> tuple[np.ndarray, np.ndarray]:
+    return_blur: bool = False,
+) -> tuple[np.ndarray, ...]:
     """Offsets (N,) along ``nrm`` (ink to paper) of the mid-level crossing on profiles through ``pts``.
 
     As :func:`labtool.detect.subpixel.edge_crossings`, but the profile runs ``ink_px`` into the ink
     and ``paper_px`` into the paper, and the two levels are the means of the darkest and the
     brightest sixth of the profile when either side is narrow (a thin stroke's dark level is its
-    core, not a blurred average), else of the profile's outer sixths. Returns ``(offsets, ok)``.
+    core, not a blurred average), else of the profile's outer sixths. Returns ``(offsets, ok)``,
+    and with ``return_blur`` also each profile's edge blur ``sigma`` (px): the Gaussian width
+    whose slope at the crossing matches the profile's.
     """
     ts = np.arange(-ink_px, paper_px + 1e-9, step)
     P = pts[:, None, :] + ts[None, :, None] * nrm[:, None, :]
@@ -375,6 +401,10 @@ def _edge_offsets(
     ok = (
         (bright - dark > min_contrast) & (n_cross == 1) & np.isfinite(off) & np.all(np.isfinite(prof), axis=1)
     )
+    if return_blur:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sigma = (bright - dark) / (np.sqrt(2 * np.pi) * np.abs(slope))
+        return off, ok, sigma
     return off, ok
 
 

@@ -52,6 +52,7 @@ class RunContext:
     answerer: Answerer
     cancel: threading.Event = field(default_factory=threading.Event)
     step_id: str = ""
+    recipe: Any = None  # the Recipe being run (steps may look at earlier steps' parameters)
     _t0: float = field(default=0.0, repr=False)
 
     def check_cancel(self) -> None:

@@ -77,6 +77,7 @@ class Engine:
         )
         s.set_status("running")
         ctx = RunContext(
+            recipe=self.recipe,
             session=s,
             devices=self.devices,
             run_uid=self.run_uid,

@@ -159,9 +159,30 @@ def _frame_meta(frame) -> dict[str, Any]:
     return meta
 
 
+def _mount_printed_sheet(ctx: RunContext) -> None:
+    """In the simulated lab the rig carries the sheet the recipe printed (at its measured scale);
+    real labs mount it by hand. Also on resume, when the print step is not run again."""
+    lab = getattr(ctx.devices, "lab", None)
+    if lab is None or not hasattr(lab, "mount_target") or ctx.recipe is None:
+        return
+    prints = [s for s in ctx.recipe.steps if isinstance(s, PrintPatternStep)]
+    if not prints:
+        return
+    step = prints[0]
+    scale = float(ctx.session.step_state(step.id).get("scale", 1.0))
+    if step.pattern == "dodecagon":
+        from ..patterns.dodecagon import dodecagon_layout
+
+        lab.mount_target(dodecagon_layout(step.circumradius_mm * scale, step.paper,
+                                          extended_edges=step.extended_edges, edge_width_mm=step.edge_width_mm))
+    else:
+        lab.mount_target(_print_layout(step, step.paper, scale))
+
+
 def run_capture_views(ctx: RunContext, step: CaptureViewsStep) -> dict[str, Any]:
     """Capture ``count`` views (resuming after the ones already in the store), detect in each."""
     devs = ctx.devices
+    _mount_printed_sheet(ctx)
     camera = getattr(devs, "camera", None)
     if camera is None:
         raise DeviceError("the device profile has no camera", advice="choose a profile with a camera")
