@@ -249,6 +249,7 @@ class Rig(Device):
         self.require_homing = require_homing
         self.homed = False
         self._stop_generation = 0
+        self._stop_lock = threading.RLock()
         self._move_lock = threading.Lock()
 
     def axis(self, name: str) -> AxisConfig:
@@ -307,10 +308,15 @@ class Rig(Device):
         return self.status().position
 
     def stop(self) -> None:
-        """Stop all motion now (thread-safe; a move in progress raises :class:`Cancelled`)."""
-        self._stop_generation += 1
-        if self._is_open:
-            self._do_stop()
+        """Stop all motion now (thread-safe; a move in progress raises :class:`Cancelled`).
+
+        The stop counter moves and the backend's stop sequence is sent under ``_stop_lock``, so
+        a moving thread that sees the counter change can wait (by taking the lock) until the
+        whole sequence is out before it touches the connection again."""
+        with self._stop_lock:
+            self._stop_generation += 1
+            if self._is_open:
+                self._do_stop()
 
     def _stopped_since(self, generation: int) -> bool:
         return self._stop_generation != generation

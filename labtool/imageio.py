@@ -6,6 +6,7 @@ crash never leaves a half-written frame under its final name.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from collections.abc import Iterable
@@ -63,19 +64,20 @@ def list_images(paths: Iterable[str | Path]) -> list[Path]:
     return out
 
 
-def write_image_atomic(path: str | Path, image: np.ndarray) -> Path:
-    """Encode ``image`` by the suffix of ``path`` (PNG recommended) and move it into place atomically."""
-    import cv2
-
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically and durably: a temporary file in the same folder,
+    flushed and synced, moved into place with ``os.replace``, then the folder synced too (so
+    the new name survives a power cut). A crash leaves the old file or the new, never a part.
+    Raises :class:`InputError` naming the path when it cannot be written."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    ok, buf = cv2.imencode(p.suffix or ".png", np.ascontiguousarray(image))
-    if not ok:
-        raise InputError(f"{p}: cannot encode an image of shape {image.shape} and type {image.dtype}")
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise InputError(f"{p}: cannot write here ({exc.strerror})") from None
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(buf.tobytes())
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)
@@ -83,4 +85,21 @@ def write_image_atomic(path: str | Path, image: np.ndarray) -> Path:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    with contextlib.suppress(OSError):  # not every filesystem lets a folder be synced
+        dfd = os.open(p.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+
+
+def write_image_atomic(path: str | Path, image: np.ndarray) -> Path:
+    """Encode ``image`` by the suffix of ``path`` (PNG recommended) and move it into place atomically."""
+    import cv2
+
+    p = Path(path)
+    ok, buf = cv2.imencode(p.suffix or ".png", np.ascontiguousarray(image))
+    if not ok:
+        raise InputError(f"{p}: cannot encode an image of shape {image.shape} and type {image.dtype}")
+    atomic_write_bytes(p, buf.tobytes())
     return p

@@ -89,9 +89,11 @@ def _read_json(path: Path) -> Any | None:
 
 
 def _circumradius_mm(session: Session) -> float:
-    """The printed pattern's circumradius (mm), from the ``print`` step (default 80)."""
-    step = session.data.get("steps", {}).get("print", {})
-    return float(step.get("circumradius_mm", DEFAULT_CIRCUMRADIUS_MM))
+    """The printed pattern's circumradius (mm), from the step that recorded one (default 80)."""
+    for step in session.data.get("steps", {}).values():
+        if isinstance(step, dict) and "circumradius_mm" in step:
+            return float(step["circumradius_mm"])
+    return DEFAULT_CIRCUMRADIUS_MM
 
 
 def _to_rerun_px(points: np.ndarray) -> np.ndarray:
@@ -271,8 +273,9 @@ def log_frame_overlays(
     side = np.concatenate([np.full(len(p), k) for k, p in enumerate(E_sides)]) if E_sides else np.zeros(0)
     rec.log(
         f"{base}/features/vertices",
-        rr.Points2D(_to_rerun_px(V), labels=[str(k) for k in range(len(V))], colors=[_VERTEX_COLOR],
-                    radii=3.0),
+        rr.Points2D(
+            _to_rerun_px(V), labels=[str(k) for k in range(len(V))], colors=[_VERTEX_COLOR], radii=3.0
+        ),
     )
     rec.log(
         f"{base}/features/edge_points",
@@ -312,11 +315,13 @@ def camera_markdown(cal: dict[str, Any], truth: dict[str, Any] | None = None) ->
     w, h = cal.get("image_size", ["?", "?"])
     tK = np.asarray(truth["K"], float) if truth and "K" in truth else None
     td = np.r_[np.asarray(truth.get("dist", []), float).ravel(), np.zeros(5)][:5] if tK is not None else None
-    rows = [("fx (px)", K[0, 0], "fx", None if tK is None else tK[0, 0]),
-            ("fy (px)", K[1, 1], "fy", None if tK is None else tK[1, 1]),
-            ("cx (px)", K[0, 2], "cx", None if tK is None else tK[0, 2]),
-            ("cy (px)", K[1, 2], "cy", None if tK is None else tK[1, 2]),
-            ("skew (px)", K[0, 1], "skew", None if tK is None else tK[0, 1])]
+    rows = [
+        ("fx (px)", K[0, 0], "fx", None if tK is None else tK[0, 0]),
+        ("fy (px)", K[1, 1], "fy", None if tK is None else tK[1, 1]),
+        ("cx (px)", K[0, 2], "cx", None if tK is None else tK[0, 2]),
+        ("cy (px)", K[1, 2], "cy", None if tK is None else tK[1, 2]),
+        ("skew (px)", K[0, 1], "skew", None if tK is None else tK[0, 1]),
+    ]
     for i, n in enumerate(("k1", "k2", "p1", "p2", "k3")):
         rows.append((n, d[i], n, None if td is None else td[i]))
     used = sum(1 for v in views if v.get("used"))
@@ -343,26 +348,42 @@ def camera_markdown(cal: dict[str, Any], truth: dict[str, Any] | None = None) ->
     out += ["| view | used | tilt (deg) | RMS (px) | reason |", "|---|---|---:|---:|---|"]
     for v in views:
         used_s = "yes" if v.get("used") else "no"
-        out.append(f"| {v.get('file', '?')} | {used_s} | {_fmt(v.get('tilt_deg'), '.1f')} "
-                   f"| {_fmt(v.get('rms_px'), '.4f')} | {v.get('reason', '')} |")
+        out.append(
+            f"| {v.get('file', '?')} | {used_s} | {_fmt(v.get('tilt_deg'), '.1f')} "
+            f"| {_fmt(v.get('rms_px'), '.4f')} | {v.get('reason', '')} |"
+        )
     return "\n".join(out)
 
 
 def log_results(rec: rr.RecordingStream, cal: dict[str, Any], truth: dict[str, Any] | None = None) -> None:
     """The solved camera: ``results/camera`` (markdown), static ``results/intrinsics/*`` scalars and
     the RMS per refinement iteration on the ``iteration`` timeline."""
-    rec.log("results/camera", rr.TextDocument(camera_markdown(cal, truth), media_type=rr.MediaType.MARKDOWN),
-            static=True)
+    rec.log(
+        "results/camera",
+        rr.TextDocument(camera_markdown(cal, truth), media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
     K = np.asarray(cal["K"], float)
     d = np.r_[np.asarray(cal.get("dist", []), float).ravel(), np.zeros(5)][:5]
-    values = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "skew": K[0, 1],
-              "k1": d[0], "k2": d[1], "p1": d[2], "p2": d[3], "k3": d[4]}
+    values = {
+        "fx": K[0, 0],
+        "fy": K[1, 1],
+        "cx": K[0, 2],
+        "cy": K[1, 2],
+        "skew": K[0, 1],
+        "k1": d[0],
+        "k2": d[1],
+        "p1": d[2],
+        "p2": d[3],
+        "k3": d[4],
+    }
     if cal.get("rms_px") is not None:
         values["rms_px"] = float(cal["rms_px"])
     for name, v in values.items():
         rec.log(f"results/intrinsics/{name}", rr.Scalars(float(v)), static=True)
-    rec.log("results/rms/per_iteration", rr.SeriesLines(names="RMS per iteration (px)", widths=2.0),
-            static=True)
+    rec.log(
+        "results/rms/per_iteration", rr.SeriesLines(names="RMS per iteration (px)", widths=2.0), static=True
+    )
     rec.reset_time()
     for i, r in enumerate(cal.get("rms_history", []) or []):
         rec.set_time("iteration", sequence=i)
@@ -375,23 +396,33 @@ def log_text_events(rec: rr.RecordingStream, session: Session, frame_times: Sequ
     (their Unix time) and on ``frame`` (the last frame captured before them)."""
     data = session.data
     events: list[tuple[float, str, str]] = []
-    levels = {"done": rr.TextLogLevel.INFO, "running": rr.TextLogLevel.DEBUG,
-              "failed": rr.TextLogLevel.ERROR, "cancelled": rr.TextLogLevel.WARN}
+    levels = {
+        "done": rr.TextLogLevel.INFO,
+        "running": rr.TextLogLevel.DEBUG,
+        "failed": rr.TextLogLevel.ERROR,
+        "cancelled": rr.TextLogLevel.WARN,
+    }
     for step_id, info in data.get("steps", {}).items():
         state = str(info.get("state", "?"))
         t = info.get(f"{state}_at") or info.get("running_at") or data.get("created") or 0.0
         extra = {k: v for k, v in info.items() if k != "state" and not k.endswith("_at") and k != "K"}
         detail = ", ".join(f"{k}={v}" for k, v in extra.items())
-        events.append((float(t), levels.get(state, rr.TextLogLevel.INFO),
-                       f"step {step_id}: {state}" + (f" ({detail})" if detail else "")))
+        events.append(
+            (
+                float(t),
+                levels.get(state, rr.TextLogLevel.INFO),
+                f"step {step_id}: {state}" + (f" ({detail})" if detail else ""),
+            )
+        )
     for w in data.get("warnings", []) or []:
         events.append((float(w.get("time", 0.0)), rr.TextLogLevel.WARN, f"warning: {w.get('message', '')}"))
     status = data.get("status")
     if status:
         level = rr.TextLogLevel.INFO if status == "done" else rr.TextLogLevel.WARN
         reason = data.get("reason") or ""
-        events.append((float(data.get("updated", 0.0)), level,
-                       f"session {status}" + (f": {reason}" if reason else "")))
+        events.append(
+            (float(data.get("updated", 0.0)), level, f"session {status}" + (f": {reason}" if reason else ""))
+        )
     rec.reset_time()
     for t, level, text in sorted(events, key=lambda e: e[0]):
         rec.set_time("frame", sequence=_frame_for_time(frame_times, t))
@@ -411,8 +442,9 @@ def build_blueprint() -> rrb.Blueprint:
                 column_shares=[1, 1],
             ),
             rrb.Horizontal(
-                rrb.TimeSeriesView(origin="results/rms",
-                                   name="RMS px (per view on 'frame', per iteration on 'iteration')"),
+                rrb.TimeSeriesView(
+                    origin="results/rms", name="RMS px (per view on 'frame', per iteration on 'iteration')"
+                ),
                 rrb.Tabs(
                     rrb.TextDocumentView(origin="results/camera", name="Camera"),
                     rrb.TextDocumentView(origin="session/info", name="Session"),
@@ -455,16 +487,24 @@ def log_session(rec: rr.RecordingStream, session: Session, *, command: str) -> N
 
     if cal:
         log_results(rec, cal, truth)
-        rec.log("results/rms/per_view", rr.SeriesPoints(names="RMS per view (px)", marker_sizes=4.0),
-                static=True)
+        rec.log(
+            "results/rms/per_view", rr.SeriesPoints(names="RMS per view (px)", marker_sizes=4.0), static=True
+        )
         for file, item in by_file.items():
             if item["pose"] is None:
                 continue
             R = R_from_rvec(np.asarray(item["pose"]["rvec"], float))
-            log_view_pose(rec, f"world/views/{Path(file).stem}", R, np.asarray(item["pose"]["t_mm"], float),
-                          K, image_size, frustum_mm=frustum_mm,
-                          color=_USED_VIEW_COLOR if item["view"].get("used") else _DROPPED_VIEW_COLOR,
-                          static=True)
+            log_view_pose(
+                rec,
+                f"world/views/{Path(file).stem}",
+                R,
+                np.asarray(item["pose"]["t_mm"], float),
+                K,
+                image_size,
+                frustum_mm=frustum_mm,
+                color=_USED_VIEW_COLOR if item["view"].get("used") else _DROPPED_VIEW_COLOR,
+                static=True,
+            )
 
     frame_times = [r.time for r in records]
     for i, r in enumerate(records):
@@ -474,15 +514,17 @@ def log_session(rec: rr.RecordingStream, session: Session, *, command: str) -> N
         pose = item.get("pose")
         if pose is not None and K is not None:
             R = R_from_rvec(np.asarray(pose["rvec"], float))
-            log_view_pose(rec, "world/cam", R, np.asarray(pose["t_mm"], float), K, image_size,
-                          frustum_mm=frustum_mm)
+            log_view_pose(
+                rec, "world/cam", R, np.asarray(pose["t_mm"], float), K, image_size, frustum_mm=frustum_mm
+            )
         else:
             rec.log("world/cam", rr.Clear(recursive=False))  # no pose for this frame: no stale frustum
         png = session.frame_path(r)
         if png.is_file():
             # the PNG bytes as stored: no decoding, and the .rrd stays as small as the frames
-            rec.log("world/cam/image", rr.EncodedImage(contents=png.read_bytes(),
-                                                       media_type=_media_type(png)))
+            rec.log(
+                "world/cam/image", rr.EncodedImage(contents=png.read_bytes(), media_type=_media_type(png))
+            )
         else:
             rec.log("world/cam/image", rr.Clear(recursive=False))
             rec.log("log", rr.TextLog(f"{r.file}: frame file missing", level=rr.TextLogLevel.ERROR))
@@ -490,11 +532,15 @@ def log_session(rec: rr.RecordingStream, session: Session, *, command: str) -> N
         view = item.get("view") or {}
         log_frame_overlays(rec, feats, item.get("residual") if view.get("used", True) else None)
         if feats is not None and not feats.get("ok"):
-            rec.log("log", rr.TextLog(f"{r.file}: no features ({feats.get('reason', '')})",
-                                      level=rr.TextLogLevel.WARN))
+            rec.log(
+                "log",
+                rr.TextLog(f"{r.file}: no features ({feats.get('reason', '')})", level=rr.TextLogLevel.WARN),
+            )
         if view and not view.get("used") and view.get("reason"):
-            rec.log("log", rr.TextLog(f"{r.file}: not used by the solve ({view['reason']})",
-                                      level=rr.TextLogLevel.WARN))
+            rec.log(
+                "log",
+                rr.TextLog(f"{r.file}: not used by the solve ({view['reason']})", level=rr.TextLogLevel.WARN),
+            )
         if view.get("used") and view.get("rms_px") is not None:
             rec.log("results/rms/per_view", rr.Scalars(float(view["rms_px"])))
     rec.reset_time()
@@ -640,12 +686,17 @@ def format_summary(summary: dict[str, Any]) -> str:
     p = s.get("properties", {})
     lines = [f"recording  {s['path']} ({_size(s['size_bytes'])})"]
     if p:
-        lines.append(f"session    {p.get('session', '?')}: recipe {p.get('recipe', '?')}, "
-                     f"profile {p.get('profile', '?')}, seed {p.get('seed', '?')}, "
-                     f"labtool {p.get('labtool_version', '?')}")
+        lines.append(
+            f"session    {p.get('session', '?')}: recipe {p.get('recipe', '?')}, "
+            f"profile {p.get('profile', '?')}, seed {p.get('seed', '?')}, "
+            f"labtool {p.get('labtool_version', '?')}"
+        )
     fr = s.get("frame_range")
-    lines.append(f"frames     {s['n_frames']} images on timeline 'frame'"
-                 + (f" ({fr[0]}..{fr[1]})" if fr else "") + f", {s['n_frames_with_features']} with features")
+    lines.append(
+        f"frames     {s['n_frames']} images on timeline 'frame'"
+        + (f" ({fr[0]}..{fr[1]})" if fr else "")
+        + f", {s['n_frames_with_features']} with features"
+    )
     lines.append(f"poses      {s['n_poses']} camera frustums in the pattern frame (world/views/*)")
     if s.get("has_results"):
         k = s["intrinsics"]
@@ -655,8 +706,10 @@ def format_summary(summary: dict[str, Any]) -> str:
         lines.append(f"distortion {dist}")
         rh = s.get("rms_history") or []
         rms = k.get("rms_px", rh[-1] if rh else float("nan"))
-        lines.append(f"rms        {rms:.4f} px after {len(rh)} refinement iterations"
-                     + (f" (first {rh[0]:.4f} px)" if rh else ""))
+        lines.append(
+            f"rms        {rms:.4f} px after {len(rh)} refinement iterations"
+            + (f" (first {rh[0]:.4f} px)" if rh else "")
+        )
     else:
         lines.append("camera     no calibration results in the recording (solve not run or failed)")
     lines.append(f"log        {s['n_log_entries']} entries, {s['n_warnings']} warnings")

@@ -135,7 +135,13 @@ def run_recipe(
     stop the rig). A device that fails to open ends the run as ``fail`` with that error, like any
     failing step. The recording is regenerated from the store at the end (``record``).
     """
-    devs = devices if devices is not None else build_run_devices(plan)
+    try:
+        devs = devices if devices is not None else build_run_devices(plan)
+    except LabtoolError as exc:
+        devs = None
+        build_error = exc
+    else:
+        build_error = None
     engine = Engine(
         plan.recipe,
         plan.session,
@@ -145,6 +151,8 @@ def run_recipe(
         subscribers=subscribers,
         resumed=plan.resumed,
     )
+    if build_error is not None:
+        return _failed_to_open(engine, build_error)
     try:
         devs.open()
     except LabtoolError as exc:

@@ -19,9 +19,8 @@ on resume. Nothing here knows about devices or algorithms.
 from __future__ import annotations
 
 import json
-import os
 import platform
-import tempfile
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,27 +28,16 @@ from typing import Any
 
 import numpy as np
 
-from .errors import SessionError
-from .imageio import read_image, write_image_atomic
+from .errors import InputError, SessionError
+from .imageio import atomic_write_bytes, read_image, write_image_atomic
 
 SESSION_FILE = "session.json"
 FORMAT_VERSION = 1
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``text`` to ``path`` atomically (see :func:`labtool.imageio.atomic_write_bytes`)."""
+    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def package_versions() -> dict[str, str]:
@@ -121,8 +109,14 @@ class Session:
         while root.exists():
             n += 1
             root = base.with_name(f"{base.name}-{n}")
-        for sub in ("frames", "features", "results"):
-            (root / sub).mkdir(parents=True, exist_ok=True)
+        try:
+            for sub in ("frames", "features", "results"):
+                (root / sub).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(
+                f"{root}: cannot create the session folder ({exc.strerror})",
+                advice="choose a writable --session-dir",
+            ) from None
         atomic_write_text(root / "recipe.toml", recipe_text)
         data = {
             "format": FORMAT_VERSION,
@@ -157,10 +151,20 @@ class Session:
             data = json.loads(f.read_text(encoding="utf-8"))
         except json.JSONDecodeError as exc:
             raise SessionError(f"{f}: unreadable ({exc.msg} at line {exc.lineno})") from exc
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SessionError(f"{f}: unreadable ({exc.__class__.__name__})") from exc
+        if not isinstance(data, dict):
+            raise SessionError(f"{f}: not a session record (a JSON object was expected)")
         if data.get("format") != FORMAT_VERSION:
             raise SessionError(
                 f"{f}: session format {data.get('format')!r}, this labtool reads {FORMAT_VERSION}"
             )
+        kinds = {"recipe": dict, "profile": str, "seed": int, "steps": dict, "frames": list, "results": dict}
+        for key, kind in kinds.items():
+            if not isinstance(data.get(key), kind):
+                raise SessionError(f"{f}: damaged: {key!r} is missing or not a {kind.__name__}")
+        data.setdefault("warnings", [])
+        data.setdefault("versions", {})
         return cls(root, data)
 
     # -- state -----------------------------------------------------------------------------
@@ -170,7 +174,10 @@ class Session:
 
     @property
     def recipe_text(self) -> str:
-        return (self.root / "recipe.toml").read_text(encoding="utf-8")
+        try:
+            return (self.root / "recipe.toml").read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SessionError(f"{self.root}: the session's recipe.toml is missing or unreadable") from exc
 
     @property
     def seed(self) -> int:
@@ -227,6 +234,7 @@ class Session:
             f for f in self.data["frames"] if not (f["step"] == step and f["index"] == index)
         ]
         self.data["frames"].append(_jsonable(rec.__dict__))
+        self.data["frames"].sort(key=lambda f: (f["step"], f["index"]))
         self.save()
         return rec
 
@@ -235,13 +243,12 @@ class Session:
         between writing a frame and recording it); returns the adopted records."""
         known = {f.file for f in self.frames(step)}
         adopted = []
-        for p in sorted((self.root / "frames").glob(f"{step}_*.png")):
-            if p.name in known:
+        pattern = re.compile(rf"^{re.escape(step)}_(\d+)\.png$")  # not another step's "<step>_x_0001"
+        for p in sorted((self.root / "frames").iterdir()):
+            m = pattern.match(p.name)
+            if m is None or p.name in known:
                 continue
-            try:
-                index = int(p.stem.rsplit("_", 1)[1])
-            except ValueError:
-                continue
+            index = int(m.group(1))
             rec = FrameRecord(step, index, p.name, p.stat().st_mtime, {}, {"adopted": True})
             self.data["frames"].append(_jsonable(rec.__dict__))
             adopted.append(rec)
@@ -249,6 +256,16 @@ class Session:
             self.data["frames"].sort(key=lambda f: (f["step"], f["index"]))
             self.save()
         return adopted
+
+    def forget_missing_frames(self, step: str) -> list[FrameRecord]:
+        """Drop the records of ``step`` whose file is gone (e.g. lost in a power cut after the
+        JSON was written), so a resumed capture takes them again; returns the dropped records."""
+        lost = [r for r in self.frames(step) if not self.frame_path(r).is_file()]
+        if lost:
+            names = {r.file for r in lost}
+            self.data["frames"] = [f for f in self.data["frames"] if f["file"] not in names]
+            self.save()
+        return lost
 
     def read_frame(self, rec: FrameRecord) -> np.ndarray:
         return read_image(self.frame_path(rec))
@@ -261,7 +278,12 @@ class Session:
 
     def read_features(self, rec: FrameRecord) -> dict[str, Any] | None:
         p = self.root / "features" / (Path(rec.file).stem + ".json")
-        return json.loads(p.read_text()) if p.is_file() else None
+        if not p.is_file():
+            return None
+        try:
+            return json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise SessionError(f"{p}: damaged features file", advice="`labtool resolve` re-detects") from exc
 
     def write_result(self, name: str, data: dict[str, Any] | str) -> Path:
         """Write ``results/<name>`` (a dict becomes JSON) and list it in ``session.json``."""
@@ -275,4 +297,7 @@ class Session:
         p = self.root / "results" / name
         if not p.is_file():
             raise SessionError(f"{self.root}: no result {name!r} (was the solve step run?)")
-        return json.loads(p.read_text())
+        try:
+            return json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise SessionError(f"{p}: damaged result file") from exc

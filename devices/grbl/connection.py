@@ -18,6 +18,7 @@ always precedes the status report, so it is drained). Unsolicited ``ALARM:N`` li
 from __future__ import annotations
 
 import contextlib
+import sys
 import threading
 import time
 from collections import deque
@@ -110,6 +111,11 @@ class GrblConnection:
         if s is not None:
             with contextlib.suppress(serial.SerialException, OSError):
                 s.close()
+            # pyserial's spy:// handler opens its trace file but never closes it
+            out = getattr(getattr(s, "formatter", None), "output", None)
+            if out is not None and out not in (sys.stdout, sys.stderr):
+                with contextlib.suppress(OSError):
+                    out.close()
 
     # -- transactions -----------------------------------------------------------------------
     def command(

@@ -23,7 +23,6 @@ Documented end states of failures:
 from __future__ import annotations
 
 import contextlib
-import threading
 import time
 from collections.abc import Iterator
 
@@ -88,7 +87,6 @@ class GrblRig(Rig):
         self.alarm: int | None = None
         self._needs_reset = False
         self._modal_resets = -1
-        self._stopping = threading.Lock()
         self._resets_before_stop = 0
 
     # -- Device -----------------------------------------------------------------------------
@@ -175,21 +173,21 @@ class GrblRig(Rig):
         return RigStatus(st.full_state, self._axes_of(st))
 
     def _do_stop(self) -> None:
-        with self._stopping:
-            self._resets_before_stop = self.connection.resets_seen
-            try:
-                self.connection.realtime(p.FEED_HOLD)
-                time.sleep(self.hold_settle_s)
-                self.connection.realtime(p.SOFT_RESET)
-            except DeviceError:
-                if not self.connection.is_open:
-                    self._mark_lost()
-                raise
+        # called by Rig.stop under _stop_lock, together with the stop counter's change
+        self._resets_before_stop = self.connection.resets_seen
+        try:
+            self.connection.realtime(p.FEED_HOLD)
+            time.sleep(self.hold_settle_s)
+            self.connection.realtime(p.SOFT_RESET)
+        except DeviceError:
+            if not self.connection.is_open:
+                self._mark_lost()
+            raise
 
     def _after_stop(self) -> None:
         """In the stopped move's thread: wait until the stop sequence is sent, then read up to the
         controller's banner, so the next command starts on a clean line."""
-        with self._stopping:
+        with self._stop_lock:
             pass
         if self.connection.resets_seen > self._resets_before_stop:
             return  # the banner was read already

@@ -123,7 +123,9 @@ class _Packing:
     def __init__(self, options: RefineOptions, n_views: int):
         self.intr_names = ["fx", "fy", "cx", "cy"] + ([] if options.fix_skew else ["skew"])
         radial = ["k1", "k2"][: options.radial_terms]
-        self.dist_names = radial + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
+        self.dist_names = (
+            radial + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
+        )
         self.n_global = len(self.intr_names) + len(self.dist_names)
         self.n_views = n_views
         self.size = self.n_global + 6 * n_views

@@ -20,17 +20,33 @@ def _load_answers(path: Path | None) -> dict:
     if path is None:
         return {}
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(f"{path}: no such answers file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read the answers file ({exc.__class__.__name__})") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: TOML syntax error: {exc}") from None
+    for key, value in data.items():
+        if not isinstance(value, dict):
+            raise InputError(
+                f"{path}: {key} = {value!r}: answers are grouped by step",
+                advice=f"write [{key}] then key = value",
+            )
+    return data
 
 
 def _in_thread(fn) -> object:
     """Run ``fn`` in a worker thread so Ctrl-C can cancel the run cleanly (the rig is stopped)."""
     out: dict = {}
-    t = threading.Thread(target=lambda: out.setdefault("value", fn()), name="labtool engine")
+
+    def body() -> None:
+        try:
+            out["value"] = fn()
+        except BaseException as exc:  # re-raised in the calling thread, where it is reported
+            out["error"] = exc
+
+    t = threading.Thread(target=body, name="labtool engine")
     t.start()
     try:
         while t.is_alive():
@@ -39,6 +55,8 @@ def _in_thread(fn) -> object:
         print("labtool: interrupted, stopping (the session stays resumable)", file=sys.stderr)
         _CANCEL.set()
         t.join()
+    if "error" in out:
+        raise out["error"]
     return out["value"]
 
 
@@ -91,14 +109,18 @@ def _run(
 
         _tui(devices, recipe, session_dir, resume, seed)
         return
+    answers_table = _load_answers(answers)  # a bad answers file fails before anything starts
     if resume is not None:
         plan = runner.resume_session(resume)
     elif recipe is None:
         raise InputError("give a recipe file or --resume SESSION")
     else:
+        from devices.profiles import load_profile
+
+        load_profile(devices)  # a bad profile is an error before a session folder is made
         plan = runner.new_session(recipe, session_dir, devices, seed=seed, name=name)
     printer = HeadlessPrinter(quiet=quiet)
-    answerer = HeadlessAnswerer(_load_answers(answers))
+    answerer = HeadlessAnswerer(answers_table)
     _CANCEL.clear()
     out = _in_thread(
         lambda: runner.run_recipe(
@@ -144,7 +166,12 @@ def _resolve(session_path: Path, as_json: bool) -> None:
     before = s.data["results"].get("calibration.json")
     old = s.read_result("calibration.json") if before else None
     ctx = RunContext(
-        session=s, devices=None, run_uid="resolve", emit=lambda e: None, answerer=HeadlessAnswerer()
+        session=s,
+        devices=None,
+        run_uid="resolve",
+        emit=lambda e: None,
+        answerer=HeadlessAnswerer(),
+        recipe=rec,
     )
     for st in solves:
         ctx.step_id = st.id

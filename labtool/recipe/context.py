@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -135,6 +136,8 @@ def _coerce(p: ev.Prompt, value: Any) -> Any:
             v = str(value)
     except (TypeError, ValueError):
         raise RecipeError(f"{where}: expected a {p.kind}, got {value!r}") from None
+    if p.kind == "float" and not math.isfinite(v):
+        raise RecipeError(f"{where}: expected a finite number, got {value!r}")
     low = p.minimum is not None and v < p.minimum
     high = p.maximum is not None and v > p.maximum
     if p.kind in ("float", "int") and (low or high):

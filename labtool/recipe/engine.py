@@ -132,6 +132,10 @@ class Engine:
                 )
                 self.emit(ev.StepStop(run_uid=self.run_uid, step=step.id, status="failed", reason=str(exc)))
                 return self._stop("fail", str(exc))
+            except Exception as exc:  # a bug: keep the store consistent and resumable, then report it
+                s.set_step(step.id, "failed", reason=f"internal error: {exc!r}")
+                self._stop("fail", f"internal error in step {step.id}: {exc!r}")
+                raise
             s.set_step(step.id, "done", **info)
             self.emit(ev.StepStop(run_uid=self.run_uid, step=step.id, status="done"))
         return self._stop("success", "")

@@ -14,6 +14,8 @@ from . import events as ev
 from .context import RunContext
 from .schema import CaptureViewsStep, PrintPatternStep, SaveStep, SolveStep
 
+OPERATOR_REJECTED = "rejected by the operator"
+
 
 def _print_layout(step: PrintPatternStep, paper: str | None = None, scale: float = 1.0):
     """The layout a print step writes (``paper=None``: the pattern model only), sizes times ``scale``."""
@@ -22,17 +24,25 @@ def _print_layout(step: PrintPatternStep, paper: str | None = None, scale: float
 
     if step.pattern == "concentric":
         return concentric_layout(
-            step.outer_radius_mm * scale, step.ratio, paper, style=step.style or "annulus",
+            step.outer_radius_mm * scale,
+            step.ratio,
+            paper,
+            style=step.style or "annulus",
             stroke_mm=step.stroke_mm * scale,
         )
     if step.pattern == "intersecting-circles":
         return intersecting_circles_layout(
-            step.radius_mm * scale, step.centre_distance_mm * scale, paper,
+            step.radius_mm * scale,
+            step.centre_distance_mm * scale,
+            paper,
             radius2_mm=None if step.radius2_mm is None else step.radius2_mm * scale,
-            style=step.style or "discs", stroke_mm=step.stroke_mm * scale,
+            style=step.style or "discs",
+            stroke_mm=step.stroke_mm * scale,
         )
     return dodecagon_layout(
-        step.circumradius_mm, paper or step.paper, extended_edges=step.extended_edges,
+        step.circumradius_mm,
+        paper or step.paper,
+        extended_edges=step.extended_edges,
         edge_width_mm=step.edge_width_mm,
     )
 
@@ -63,8 +73,12 @@ def run_print_pattern(ctx: RunContext, step: PrintPatternStep) -> dict[str, Any]
     if step.pattern == "dodecagon":
         return {"file": path.name, "circumradius_mm": step.circumradius_mm * scale, "scale": scale}
     # circle patterns: the measured geometry, for the detection and the solve
-    return {"file": path.name, "scale": scale, "pattern": step.pattern,
-            "layout": _print_layout(step, None, scale).parameters}
+    return {
+        "file": path.name,
+        "scale": scale,
+        "pattern": step.pattern,
+        "layout": _print_layout(step, None, scale).parameters,
+    }
 
 
 def _circle_layout(ctx: RunContext, pattern: str):
@@ -110,8 +124,15 @@ def _detect_and_store(ctx: RunContext, step: CaptureViewsStep, rec) -> bool:
         ok, reason, feats, points, n_edge = _detect_other(ctx, step, image)
         ctx.session.write_features(rec, {"ok": ok, "reason": reason, **feats})
         if ok:
-            ctx.emit(ev.FeaturesFound(run_uid=ctx.run_uid, step=step.id, index=rec.index, points=points,
-                                      n_edge_points=int(n_edge)))
+            ctx.emit(
+                ev.FeaturesFound(
+                    run_uid=ctx.run_uid,
+                    step=step.id,
+                    index=rec.index,
+                    points=points,
+                    n_edge_points=int(n_edge),
+                )
+            )
         else:
             ctx.emit(ev.ViewRejected(run_uid=ctx.run_uid, step=step.id, index=rec.index, reason=reason))
         return ok
@@ -173,8 +194,14 @@ def _mount_printed_sheet(ctx: RunContext) -> None:
     if step.pattern == "dodecagon":
         from ..patterns.dodecagon import dodecagon_layout
 
-        lab.mount_target(dodecagon_layout(step.circumradius_mm * scale, step.paper,
-                                          extended_edges=step.extended_edges, edge_width_mm=step.edge_width_mm))
+        lab.mount_target(
+            dodecagon_layout(
+                step.circumradius_mm * scale,
+                step.paper,
+                extended_edges=step.extended_edges,
+                edge_width_mm=step.edge_width_mm,
+            )
+        )
     else:
         lab.mount_target(_print_layout(step, step.paper, scale))
 
@@ -187,6 +214,8 @@ def run_capture_views(ctx: RunContext, step: CaptureViewsStep) -> dict[str, Any]
     if camera is None:
         raise DeviceError("the device profile has no camera", advice="choose a profile with a camera")
     session = ctx.session
+    for lost in session.forget_missing_frames(step.id):
+        ctx.warn(f"frame {lost.file} is listed but missing on disk: it is captured again")
     session.adopt_orphan_frames(step.id)
     done = {r.index for r in session.frames(step.id)}
     for rec in session.frames(step.id):  # features of adopted frames
@@ -213,11 +242,13 @@ def run_capture_views(ctx: RunContext, step: CaptureViewsStep) -> dict[str, Any]
             )
         )
         ok = _detect_and_store(ctx, step, rec)
-        accepted = not ok or step.accept != "prompt" or ctx.ask(
-            f"accept_{index}", f"Accept view {index + 1}?", "bool", True
+        accepted = (
+            not ok
+            or step.accept != "prompt"
+            or ctx.ask(f"accept_{index}", f"Accept view {index + 1}?", "bool", True)
         )
         if not accepted:
-            reason = "rejected by the operator"
+            reason = OPERATOR_REJECTED
             session.write_features(rec, {"ok": False, "reason": reason, "vertices": [], "edge_points": []})
             ctx.emit(ev.ViewRejected(run_uid=ctx.run_uid, step=step.id, index=index, reason=reason))
         n_done = len(session.frames(step.id))
@@ -294,15 +325,22 @@ def _solve_other(ctx: RunContext, step: SolveStep, recs, images, progress) -> di
         data = calibrate_lines(per_view, size).to_dict()
         ctx.session.write_result("calibration.json", data)
         ctx.emit(ev.Result(run_uid=ctx.run_uid, step=step.id, data=data))
-        return {"rms_px": data["rms_px"], "used_views": sum(v["used"] for v in data["views"]),
-                "straightness_before_px": data["straightness_rms_px"]["before"]}
+        return {
+            "rms_px": data["rms_px"],
+            "used_views": sum(v["used"] for v in data["views"]),
+            "straightness_before_px": data["straightness_rms_px"]["before"],
+        }
     from ..calib.circles import calibrate_intersecting_images
     from ..calib.concentric import calibrate_concentric_images
 
     calibrate = calibrate_concentric_images if step.method == "concentric" else calibrate_intersecting_images
     result = calibrate(
-        images, names, _circle_layout(ctx, step.method),
-        options=RefineOptions(fix_skew=step.fix_skew, k3=step.k3), refine=step.refine, progress=progress,
+        images,
+        names,
+        _circle_layout(ctx, step.method),
+        options=RefineOptions(fix_skew=step.fix_skew, k3=step.k3),
+        refine=step.refine,
+        progress=progress,
     )
     data = result.to_dict()
     ctx.session.write_result("calibration.json", data)
@@ -311,21 +349,30 @@ def _solve_other(ctx: RunContext, step: SolveStep, recs, images, progress) -> di
     return {"rms_px": result.rms_px, "used_views": used, "K": np.asarray(result.camera.K).tolist()}
 
 
+def _operator_rejected(session, rec) -> bool:
+    """The operator refused this view at capture (``accept = "prompt"``): the solve skips it."""
+    return (session.read_features(rec) or {}).get("reason") == OPERATOR_REJECTED
+
+
+def _printed(ctx: RunContext) -> dict[str, Any]:
+    """The stored outputs of the recipe's print step (measured scale, sizes), or {}."""
+    steps = [] if ctx.recipe is None else [s for s in ctx.recipe.steps if isinstance(s, PrintPatternStep)]
+    return ctx.session.step_state(steps[0].id) if steps else {}
+
+
 def run_solve(ctx: RunContext, step: SolveStep) -> dict[str, Any]:
     """Calibrate from the views stored by ``step.views_from`` (read back from disk)."""
     from ..calib.dodecagon import calibrate_dodecagon_images
     from ..calib.refine import RefineOptions
 
     session = ctx.session
-    recs = session.frames(step.views_from)
+    recs = [r for r in session.frames(step.views_from) if not _operator_rejected(session, r)]
     if not recs:
-        raise RecipeError(f"step {step.id}: the step {step.views_from!r} stored no frames")
+        raise RecipeError(f"step {step.id}: the step {step.views_from!r} stored no usable frames")
     images = [session.read_frame(r) for r in recs]
     if step.method != "dodecagon":
         return _solve_other(ctx, step, recs, images, lambda msg, frac: ctx.progress(frac, msg))
-    radius = (
-        session.step_state("print").get("circumradius_mm", 80.0) if "print" in session.data["steps"] else 80.0
-    )
+    radius = _printed(ctx).get("circumradius_mm", 80.0)
 
     def progress(msg: str, frac: float) -> None:
         ctx.progress(frac, msg)
