@@ -90,37 +90,3 @@ def edge_crossings(
     ok = (contrast > min_contrast) & (n_cross == 1) & np.isfinite(offsets) & np.all(np.isfinite(prof), axis=1)
     return offsets, ok
 
-
-def _keys_weights(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Keys' cubic convolution weights (a = -0.5) for the 4 taps at offsets -1, 0, 1, 2."""
-    a = -0.5
-    t2, t3 = t * t, t * t * t
-    w0 = a * (t3 - 2 * t2 + t)
-    w1 = (a + 2) * t3 - (a + 3) * t2 + 1
-    w2 = -(a + 2) * t3 + (2 * a + 3) * t2 - a * t
-    w3 = -a * (t3 - t2)
-    return w0, w1, w2, w3
-
-
-def sample_bicubic(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bicubic (Keys, a = -0.5) samples of a greyscale ``image`` at ``(x, y)`` px; NaN where the
-    4x4 support leaves the image. Exact for quadratics, and much less phase-dependent than
-    bilinear interpolation on blurred edges."""
-    img = np.asarray(image, dtype=np.float64)
-    h, w = img.shape[:2]
-    x = np.asarray(x, float)
-    y = np.asarray(y, float)
-    inside = (x >= 1) & (x <= w - 3) & (y >= 1) & (y <= h - 3)
-    xc = np.clip(x, 1, w - 3.000001)
-    yc = np.clip(y, 1, h - 3.000001)
-    x0 = np.floor(xc).astype(np.intp)
-    y0 = np.floor(yc).astype(np.intp)
-    wx = _keys_weights(xc - x0)
-    wy = _keys_weights(yc - y0)
-    out = np.zeros(np.shape(x))
-    for m, wym in enumerate(wy):
-        row = np.zeros(np.shape(x))
-        for k, wxk in enumerate(wx):
-            row += wxk * img[y0 + m - 1, x0 + k - 1]
-        out += wym * row
-    return np.where(inside, out, np.nan)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import InputError
 from ..geometry.conics import ellipse_parameters, is_ellipse, sample_ellipse
 from ..geometry.lines import fit_line
 from ..geometry.rotations import R_from_rvec, rvec_from_R
@@ -271,7 +272,7 @@ def solve_from_features(
     """
     if plane is None:
         if outer_px is None or inner_px is None or lines is None:
-            raise ValueError("solve_from_features needs the rims and lines or a plane")
+            raise InputError("solve_from_features needs the rims and lines or a plane")
         plane = estimate_mirror_plane(camera, outer_px, inner_px, lines, radii, options)
     K = camera.K
     xy = (np.asarray(display_px, float) + options.index_base) * pitch_mm

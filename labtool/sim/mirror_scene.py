@@ -3,7 +3,7 @@
 :func:`build_mirror_scene` turns a :class:`~labtool.sim.mirror_rig.MirrorRig` into a
 :class:`~labtool.sim.scene.Scene` (display, annular mirror, board with lines) rendered by the
 ordinary ray caster. :func:`synthesize_mirror_frames` renders the whole Gray-code frame set
-(:mod:`labtool.structured.graycode` order) and :func:`render_mirror_frames` writes it to a folder
+(:mod:`labtool.patterns.graycode` order) and :func:`render_mirror_frames` writes it to a folder
 with ``camera.json`` and ``truth.json`` for ``labtool calibrate display-mirror``.
 
 Why the frame set is synthesised rather than ray-cast per frame: the display is emissive, so
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..models.camera import CameraModel
-from ..structured import graycode
+from ..patterns import graycode
 from .display import Display
 from .mirror import AnnularMirror, LineBoard
 from .mirror_rig import MirrorRig
