@@ -290,37 +290,6 @@ def _read_json(path: Path) -> dict:
 
 
 def _print_lines(data: dict) -> None:
-    """The distortion parameters, the plumb-line residuals and the view audit."""
-    from rich.console import Console
-    from rich.table import Table
+    from .report import print_lines
 
-    con = Console()
-    model = data["distortion_model"]
-    t = Table(
-        title=f"line-based distortion ({data['image_size'][0]}x{data['image_size'][1]})", show_edge=False
-    )
-    for col in ("parameter", "normalised", "pixel units"):
-        t.add_column(col, justify="right" if col != "parameter" else "left")
-    for name, val in model["params"].items():
-        t.add_row(name, f"{val:.6g}", f"{model['pixel_params'][name]:.4g}")
-    for name, val in model["identifiable"].items():
-        t.add_row(f"{name} (identifiable)", f"{val:.6g}", "")
-    con.print(t)
-    st = data["straightness_rms_px"]
-    line = f"straightness RMS: before {st['before']:.3f} px, after (book model) {st['after']:.3f} px"
-    if st.get("after_opencv") is not None:
-        d = data["dist"]
-        line += f", after (OpenCV k1 {d[0]:.5g}, k2 {d[1]:.5g}) {st['after_opencv']:.3f} px"
-    con.print(line, highlight=False)
-    v = Table(title="views", show_edge=False)
-    for col in ("file", "used", "points", "rms px", "reason"):
-        v.add_column(col)
-    for r in data["views"]:
-        v.add_row(
-            str(r["file"]),
-            "yes" if r["used"] else "no",
-            str(r["n_points"]),
-            "" if r.get("rms_px") is None else f"{r['rms_px']:.3f}",
-            r.get("reason", ""),
-        )
-    con.print(v)
+    print_lines(data)

@@ -114,8 +114,8 @@ class HeadlessPrinter:
             t.add_row(step, status, reason)
         self.console.print(t)
         if self.result:
-            from .report import print_calibration
+            from .report import print_result
 
-            print_calibration(self.result, self.console)
+            print_result(self.result, self.console)
         if stop.session:
             self.console.print(f"session: {stop.session}", highlight=False)

@@ -59,3 +59,70 @@ def print_calibration(data: dict[str, Any], console=None) -> None:
             r.get("reason", ""),
         )
     con.print(v)
+
+
+def print_lines(data: dict[str, Any], console=None) -> None:
+    """The distortion parameters, the plumb-line residuals and the view audit."""
+    from rich.console import Console
+    from rich.table import Table
+
+    con = console or Console()
+    model = data["distortion_model"]
+    t = Table(
+        title=f"line-based distortion ({data['image_size'][0]}x{data['image_size'][1]})", show_edge=False
+    )
+    for col in ("parameter", "normalised", "pixel units"):
+        t.add_column(col, justify="right" if col != "parameter" else "left")
+    for name, val in model["params"].items():
+        t.add_row(name, f"{val:.6g}", f"{model['pixel_params'][name]:.4g}")
+    for name, val in model["identifiable"].items():
+        t.add_row(f"{name} (identifiable)", f"{val:.6g}", "")
+    con.print(t)
+    st = data["straightness_rms_px"]
+    line = f"straightness RMS: before {st['before']:.3f} px, after (book model) {st['after']:.3f} px"
+    if st.get("after_opencv") is not None:
+        d = data["dist"]
+        line += f", after (OpenCV k1 {d[0]:.5g}, k2 {d[1]:.5g}) {st['after_opencv']:.3f} px"
+    con.print(line, highlight=False)
+    v = Table(title="views", show_edge=False)
+    for col in ("file", "used", "points", "rms px", "reason"):
+        v.add_column(col)
+    for r in data["views"]:
+        v.add_row(
+            str(r["file"]),
+            "yes" if r["used"] else "no",
+            str(r["n_points"]),
+            "" if r.get("rms_px") is None else f"{r['rms_px']:.3f}",
+            r.get("reason", ""),
+        )
+    con.print(v)
+
+
+def print_display_pose(data: dict[str, Any], console=None) -> None:
+    """The display pose through the mirror: R, T, the mirror plane and the fit."""
+    from rich.console import Console
+    from rich.table import Table
+
+    con = console or Console()
+    t = Table(title="display pose (X_cam = R X_display + T)", show_edge=False)
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    fmt = lambda v: "(" + ", ".join(f"{x:.4f}" for x in v) + ")"  # noqa: E731
+    t.add_row("rvec (rad)", fmt(data["rvec"]))
+    t.add_row("T (mm)", fmt(data["T"]))
+    t.add_row("mirror normal", fmt(data["mirror_normal"]))
+    t.add_row("mirror distance (mm)", f"{data['mirror_distance_mm']:.3f}")
+    t.add_row("pose angle (deg)", f"{data['pose_angle_deg']:.2f}")
+    t.add_row("reprojection RMS (px)", f"{data['rms_px']:.4f}")
+    t.add_row("correspondences", str(data["n_correspondences"]))
+    con.print(t)
+
+
+def print_result(data: dict[str, Any], console=None) -> None:
+    """Any step result: a camera calibration, a line-based distortion model or a display pose."""
+    if "mirror_normal" in data:
+        print_display_pose(data, console)
+    elif data.get("K") is None and "distortion_model" in data:
+        print_lines(data, console)
+    else:
+        print_calibration(data, console)

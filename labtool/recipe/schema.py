@@ -89,11 +89,21 @@ class SolveStep(_Step):
     """Calibrate from the captured views."""
 
     kind: Literal["solve"]
-    method: Literal["dodecagon", "concentric", "intersecting-circles", "lines"] = "dodecagon"
-    views_from: str = Field("capture", description="id of the capture step")
+    method: Literal["dodecagon", "concentric", "intersecting-circles", "lines", "display-mirror"] = (
+        "dodecagon"
+    )
+    views_from: str = Field("capture", description="id of the capture (or scan) step")
     fix_skew: bool = True
     k3: bool = False
     refine: bool = True
+    pitch_mm: float | None = Field(None, gt=0, description="display-mirror: the display's pixel pitch")
+    max_pose_angle_deg: float = Field(60.0, gt=0, le=90, description="display-mirror: largest mirror angle")
+
+    @model_validator(mode="after")
+    def _pitch(self) -> SolveStep:
+        if self.method == "display-mirror" and self.pitch_mm is None:
+            raise ValueError("method display-mirror needs pitch_mm (the display's pixel pitch, mm)")
+        return self
 
 
 class SaveStep(_Step):
@@ -104,15 +114,32 @@ class SaveStep(_Step):
     name: str = Field("camera", pattern=r"^[A-Za-z0-9_.-]+$")
 
 
+class LoadCameraStep(_Step):
+    """Take a calibrated camera model: a camera.json, a session folder, or ``latest`` (the newest
+    session with a camera model in the session folder); the operator may give another."""
+
+    kind: Literal["load_camera"]
+    source: str = "latest"
+
+
 class PlaceMirrorStep(_Step):
-    """The operator places a mirror; a live check must pass before continuing (later issues)."""
+    """The operator places the annular mirror; a live check (rims, lines, pose angle) must pass."""
 
     kind: Literal["place_mirror"]
+    outer_radius_mm: float = Field(47.498, gt=0, description="reflective annulus: outer radius")
+    inner_radius_mm: float = Field(12.5, gt=0, description="reflective annulus: inner radius")
     max_pose_angle_deg: float = Field(60.0, gt=0, le=90)
+    attempts: int = Field(3, ge=1, le=50)
+
+    @model_validator(mode="after")
+    def _radii(self) -> PlaceMirrorStep:
+        if self.inner_radius_mm >= self.outer_radius_mm:
+            raise ValueError("inner_radius_mm must be smaller than outer_radius_mm")
+        return self
 
 
 class ProjectorScanStep(_Step):
-    """Show a pattern sequence on the projector or display and capture each (later issues)."""
+    """Show a pattern sequence on the projector or display and capture each."""
 
     kind: Literal["projector_scan"]
     sequence: Literal["graycode"] = "graycode"
@@ -120,11 +147,25 @@ class ProjectorScanStep(_Step):
 
 
 Step = Annotated[
-    PrintPatternStep | CaptureViewsStep | SolveStep | SaveStep | PlaceMirrorStep | ProjectorScanStep,
+    PrintPatternStep
+    | CaptureViewsStep
+    | SolveStep
+    | SaveStep
+    | LoadCameraStep
+    | PlaceMirrorStep
+    | ProjectorScanStep,
     Field(discriminator="kind"),
 ]
-STEP_KINDS = ("print_pattern", "capture_views", "solve", "save", "place_mirror", "projector_scan")
-RUNNABLE_KINDS = ("print_pattern", "capture_views", "solve", "save")
+STEP_KINDS = (
+    "print_pattern",
+    "capture_views",
+    "solve",
+    "save",
+    "load_camera",
+    "place_mirror",
+    "projector_scan",
+)
+RUNNABLE_KINDS = STEP_KINDS
 
 
 class RecipeInfo(BaseModel):

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..errors import DegenerateInputError, DeviceError, RecipeError
 from . import events as ev
+from . import steps_mirror
 from .context import RunContext
 from .schema import CaptureViewsStep, PrintPatternStep, SaveStep, SolveStep
 
@@ -365,6 +366,8 @@ def run_solve(ctx: RunContext, step: SolveStep) -> dict[str, Any]:
     from ..calib.dodecagon import calibrate_dodecagon_images
     from ..calib.refine import RefineOptions
 
+    if step.method == "display-mirror":
+        return steps_mirror.run_solve_display_mirror(ctx, step)
     session = ctx.session
     recs = [r for r in session.frames(step.views_from) if not _operator_rejected(session, r)]
     if not recs:
@@ -426,8 +429,16 @@ def run_save(ctx: RunContext, step: SaveStep) -> dict[str, Any]:
     """Export the camera model of the solve as JSON and/or OpenCV YAML."""
     from .. import __version__
 
-    cal = ctx.session.read_result("calibration.json")
-    model = {k: cal[k] for k in ("image_size", "K", "dist", "rms_px", "std")}
+    if (
+        "display_pose.json" in ctx.session.data["results"]
+        and "calibration.json" not in ctx.session.data["results"]
+    ):
+        model = dict(ctx.session.read_result("display_pose.json"))  # the display-mirror recipe
+        formats = [f for f in step.formats if f == "json"]
+    else:
+        cal = ctx.session.read_result("calibration.json")
+        model = {k: cal[k] for k in ("image_size", "K", "dist", "rms_px", "std")}
+        formats = step.formats
     model["generated_by"] = {
         "labtool": __version__,
         "session": ctx.session.root.name,
@@ -435,9 +446,9 @@ def run_save(ctx: RunContext, step: SaveStep) -> dict[str, Any]:
         "seed": ctx.session.seed,
     }
     files = []
-    if "json" in step.formats:
+    if "json" in formats:
         files.append(ctx.session.write_result(f"{step.name}.json", model).name)
-    if "opencv-yaml" in step.formats:
+    if "opencv-yaml" in formats:
         files.append(ctx.session.write_result(f"{step.name}.yaml", opencv_yaml(model)).name)
     ctx.instruct(f"Saved {', '.join(files)} in {ctx.session.root / 'results'}")
     return {"files": files}
@@ -448,4 +459,7 @@ RUNNERS = {
     "capture_views": run_capture_views,
     "solve": run_solve,
     "save": run_save,
+    "load_camera": steps_mirror.run_load_camera,
+    "place_mirror": steps_mirror.run_place_mirror,
+    "projector_scan": steps_mirror.run_projector_scan,
 }
