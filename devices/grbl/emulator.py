@@ -232,6 +232,7 @@ class GrblEmulator:
             self._scheduled = [(t, k) for t, k in self._scheduled if t > now]
             for kind in due:
                 if kind == "disconnect":
+                    self.connected = False  # unplugged from now on; the fds close as the loop ends
                     self.log.append((now, "<disconnect>"))
                     return False
                 self.log.append((now, "<hard-limit>"))

@@ -233,24 +233,34 @@ def refine_planar(
     row_start = np.concatenate([[0], np.cumsum(counts)]).astype(int)
     feet = _feet(camera, poses, target, observations)
 
-    def residuals(x: np.ndarray, feet=None, per_view: bool = False):
+    def side_cache(feet) -> list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+        """Per view: the feet on the sides (M, 2) mm, their tangent steps and the edge points."""
+        out = []
+        for v, obs in enumerate(observations):
+            Fs, Es, Ps = [], [], []
+            for k, ((A, B), pts) in enumerate(zip(sides, obs.edge_points, strict=True)):
+                if len(pts):
+                    Fs.append(A + feet[v][k][:, None] * (B - A))
+                    Es.append(np.broadcast_to(1e-3 * (B - A), (len(pts), 2)))
+                    Ps.append(np.asarray(pts, float))
+            out.append((np.concatenate(Fs), np.concatenate(Es), np.concatenate(Ps)) if Fs else None)
+        return out
+
+    def residuals(x: np.ndarray, cache=None, per_view: bool = False):
         cam, ps = pk.unpack(x, camera)
         K, dist = cam.K, cam.dist
         out, detail = [], []
         for v, ((R, t), obs) in enumerate(zip(ps, observations, strict=True)):
             rv = _project(K, dist, R, t, target.points) - obs.points
             res_e, pts_e = [], []
-            for k, ((A, B), pts) in enumerate(zip(sides, obs.edge_points, strict=True)):
-                if len(pts) == 0:
-                    continue
-                s = feet[v][k]
-                F = A + s[:, None] * (B - A)
-                eps = 1e-3 * (B - A)
-                f = _project(K, dist, R, t, F)
-                tang = _project(K, dist, R, t, F + eps) - _project(K, dist, R, t, F - eps)
+            if cache[v] is not None:  # all sides of the view in one projection
+                F, Eps, P = cache[v]
+                m = len(F)
+                q = _project(K, dist, R, t, np.concatenate([F, F + Eps, F - Eps]))
+                tang = q[m : 2 * m] - q[2 * m :]
                 nrm = np.c_[-tang[:, 1], tang[:, 0]] / np.linalg.norm(tang, axis=1)[:, None]
-                res_e.append(np.einsum("ij,ij->i", pts - f, nrm))
-                pts_e.append(pts)
+                res_e.append(np.einsum("ij,ij->i", P - q[:m], nrm))
+                pts_e.append(P)
             for (C, r), pts in zip(circles, circle_obs[v], strict=True):
                 if len(pts) == 0:
                     continue
@@ -274,20 +284,20 @@ def refine_planar(
         r = np.concatenate(out)
         return (r, detail) if per_view else r
 
-    def jacobian(x: np.ndarray, feet=None) -> np.ndarray:
-        r0 = residuals(x, feet=feet)
+    def jacobian(x: np.ndarray, cache=None) -> np.ndarray:
+        r0 = residuals(x, cache=cache)
         J = np.zeros((n_res, pk.size))
         for j in range(pk.n_global):
             h = 1.5e-8 * max(1.0, abs(x[j]))
             xp = x.copy()
             xp[j] += h
-            J[:, j] = (residuals(xp, feet=feet) - r0) / h
+            J[:, j] = (residuals(xp, cache=cache) - r0) / h
         for j in range(6):
             idx = pk.n_global + 6 * np.arange(pk.n_views) + j
             h = 1.5e-8 * np.maximum(1.0, np.abs(x[idx]))
             xp = x.copy()
             xp[idx] += h
-            dr = residuals(xp, feet=feet) - r0
+            dr = residuals(xp, cache=cache) - r0
             for v in range(pk.n_views):
                 a, b = row_start[v], row_start[v + 1]
                 J[a:b, idx[v]] = dr[a:b] / h[v]
@@ -317,7 +327,7 @@ def refine_planar(
             f_scale=options.f_scale_px,
             x_scale="jac",
             max_nfev=options.max_nfev,
-            kwargs={"feet": feet},
+            kwargs={"cache": side_cache(feet)},
             callback=callback,
         )
         step = np.abs(res.x - x).max()
@@ -331,7 +341,7 @@ def refine_planar(
         feet = _feet(cam, ps, target, observations)
         if step < 1e-10:
             break
-    r, detail = residuals(x, feet=feet, per_view=True)
+    r, detail = residuals(x, cache=side_cache(feet), per_view=True)
     cam, ps = pk.unpack(x, camera)
     view_rms = np.array([np.sqrt(np.mean(np.r_[d[0].ravel() ** 2, d[2] ** 2])) for d in detail])
     std = _standard_deviations(res, pk, n_res, r)

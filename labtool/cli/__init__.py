@@ -7,7 +7,12 @@ on stderr with its exit code (2 bad input, 3 calibration failed, 4 device error)
 
 from __future__ import annotations
 
+import os
 import sys
+
+# labtool's numerical work is many small decompositions: BLAS threads only contend for the cores
+# (measured 12x slower SVDs on a loaded 2-core machine). Set before numpy is first imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import typer
 
