@@ -40,7 +40,12 @@ def load_results(root: Path) -> dict[str, Any]:
     from ...session import Session
 
     s = Session.open(root)
-    cal = s.read_result("calibration.json")
+    name = (
+        "calibration.json"
+        if "calibration.json" in s.data["results"] or "display_pose.json" not in s.data["results"]
+        else "display_pose.json"
+    )  # the annular-mirror recipe solves a display pose, not a camera
+    cal = s.read_result(name)
     positions, residuals = [], []
     try:
         per_view = s.read_result("residuals.json").get("views", [])

@@ -19,7 +19,10 @@ def _std(std: dict[str, Any], name: str) -> str:
 
 
 def camera_table(cal: dict[str, Any]) -> Table:
-    """A rich table of ``cal`` (the ``calibration.json`` / ``CalibrationResult.to_dict`` schema)."""
+    """A rich table of ``cal`` (the ``calibration.json`` / ``CalibrationResult.to_dict`` schema; a
+    display pose or a line-based distortion model is shown with its own fields)."""
+    if "mirror_normal" in cal or cal.get("K") is None:
+        return _other_table(cal)
     K, d, std = cal["K"], cal["dist"], cal.get("std", {}) or {}
     w, h = cal.get("image_size", ("?", "?"))
     rms = cal.get("rms_px")
@@ -63,3 +66,30 @@ class CameraTable(Static):
 
     def set_calibration(self, cal: dict[str, Any]) -> None:
         self.update(camera_table(cal))
+
+
+def _other_table(cal: dict[str, Any]) -> Table:
+    """Display pose (annular mirror) or line-based distortion: key figures as two columns."""
+    t = Table(box=None, show_header=False, show_edge=False, title_justify="left", title_style="bold")
+    t.add_column(style="bold", no_wrap=True)
+    t.add_column(justify="right")
+    if "mirror_normal" in cal:
+        t.title = "display pose  X_cam = R X_display + T"
+        rows = [("rvec rad", cal["rvec"]), ("T mm", cal["T"]), ("normal", cal["mirror_normal"])]
+        for name, v in rows:
+            t.add_row(name, " ".join(f"{x:.4f}" for x in v))
+        t.add_row("distance mm", f"{cal['mirror_distance_mm']:.2f}")
+        t.add_row("pose angle", f"{cal['pose_angle_deg']:.1f} deg")
+        t.add_row("RMS px", f"{cal['rms_px']:.4f}")
+        t.add_row("points", str(cal["n_correspondences"]))
+    else:
+        t.title = "line-based distortion"
+        for name, val in cal.get("distortion_model", {}).get("identifiable", {}).items():
+            t.add_row(name, f"{val:.6g}")
+        st = cal.get("straightness_rms_px", {})
+        if st:
+            t.add_row(
+                "straightness",
+                f"{st.get('before', float('nan')):.3f} -> {st.get('after', float('nan')):.3f} px",
+            )
+    return t
