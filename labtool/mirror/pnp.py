@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DegenerateInputError
-from ..geometry.homogeneous import hartley_normalisation
 from ..geometry.homography import homography_dlt
 from ..geometry.rotations import R_from_rvec, nearest_rotation, rvec_from_R
 from .errors import InconsistentGeometry, InsufficientCorrespondences, PnPFailed
@@ -48,34 +47,12 @@ def project_pinhole(K: np.ndarray, X_cam: np.ndarray) -> np.ndarray:
 
 
 def homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """``H_dst_src`` (3, 3) by the normalised DLT from N >= 5 correspondences (N, 2).
-
-    Same method as :func:`labtool.geometry.homography_dlt`, but the null vector comes from the
-    9x9 normal matrix ``A^T A`` (Hartley-normalised, so well conditioned; the LM refinement that
-    follows removes any rounding), which keeps thousands of correspondences cheap: a tall SVD
-    in a multithreaded BLAS can cost 100x more on a loaded machine. Raises :class:`PnPFailed`
-    if degenerate.
-    """
-    if len(src) < 5:
+    """``H_dst_src`` (3, 3) by the normalised DLT (:func:`labtool.geometry.homography_dlt`);
+    raises :class:`PnPFailed` if the correspondences are degenerate."""
+    try:
         return homography_dlt(src, dst)
-    Ts, Td = hartley_normalisation(src), hartley_normalisation(dst)
-    s = src @ Ts[:2, :2].T + Ts[:2, 2]
-    d = dst @ Td[:2, :2].T + Td[:2, 2]
-    n = len(s)
-    A = np.zeros((2 * n, 9))
-    A[0::2, 0:2] = s
-    A[0::2, 2] = 1
-    A[0::2, 6:8] = -d[:, :1] * s
-    A[0::2, 8] = -d[:, 0]
-    A[1::2, 3:5] = s
-    A[1::2, 5] = 1
-    A[1::2, 6:8] = -d[:, 1:] * s
-    A[1::2, 8] = -d[:, 1]
-    w, V = np.linalg.eigh(np.einsum("ij,ik->jk", A, A))  # ascending eigenvalues = sv^2
-    if w[1] < 1e-18 * w[-1]:
-        raise PnPFailed("the display-to-image homography is degenerate (collinear points?)")
-    H = np.linalg.inv(Td) @ V[:, 0].reshape(3, 3) @ Ts
-    return H / H[2, 2] if abs(H[2, 2]) > 1e-12 * np.linalg.norm(H) else H / np.linalg.norm(H)
+    except DegenerateInputError as exc:
+        raise PnPFailed(f"the display-to-image homography is degenerate: {exc.message}") from None
 
 
 def _check_spread(xy: np.ndarray, min_points: int) -> None:
