@@ -33,6 +33,7 @@ class SharedCamera:
         object.__setattr__(self, "_camera", camera)
         object.__setattr__(self, "_lock", threading.Lock())
         object.__setattr__(self, "_deterministic", deterministic)
+        object.__setattr__(self, "_closed", False)
 
     @property
     def wrapped(self) -> Any:
@@ -43,8 +44,11 @@ class SharedCamera:
             return self._camera.grab(timeout_s)
 
     def preview_grab(self) -> Any:
-        """A frame for the preview only (not stored, not counted for a deterministic camera)."""
+        """A frame for the preview only (not stored, not counted for a deterministic camera);
+        None once :meth:`quiesce` has run (the devices are closing)."""
         with self._lock:
+            if self._closed:
+                return None
             count = self._camera.frames_grabbed
             try:
                 return self._camera.grab()
@@ -53,9 +57,9 @@ class SharedCamera:
                     self._camera.frames_grabbed = count
 
     def quiesce(self) -> None:
-        """Wait for a grab in progress to end (before the devices close)."""
+        """Wait for a grab in progress to end and refuse later preview grabs (the devices close)."""
         with self._lock:
-            pass
+            object.__setattr__(self, "_closed", True)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._camera, name)
@@ -117,6 +121,8 @@ def preview_loop(
         t0 = time.monotonic()
         try:
             frame = camera.preview_grab()
+            if frame is None:  # the devices are closing
+                return
             data = preview_data(frame.image)
         except LabtoolError as exc:
             if enabled.is_set() and not stop.is_set() and not failing:
