@@ -29,7 +29,7 @@ from ..geometry.conic_pencil import ConcentricSolution, concentric_centre
 from .circles import CircleView, refine_circle_views, solve_K
 from .polygon import FRONTO_PARALLEL_DIAGONALS, CalibrationResult, image_normaliser, min_views
 from .refine import RefineOptions
-from .views import ViewReport
+from .views import ViewReport, refinement_progress, require_views, restore_input_order
 
 ROW_KINDS = ("orthogonality", "circular_points")
 
@@ -244,25 +244,8 @@ def calibrate_circle_images(images, names, identify, solve, label, options, prog
     if size is None:
         raise InputError("no images given")
     need = min_views(zero_skew=options.fix_skew, square_pixels=False)
-    if len(views) < need:
-        detail = "; ".join(f"{r.name}: {r.reason}" for r in rejected[:3])
-        raise DegenerateInputError(
-            f"{len(views)} of {len(names)} images show the whole {label} pattern, need at least {need}"
-            + (f" ({detail}{'; ...' if len(rejected) > 3 else ''})" if detail else ""),
-            advice="capture more views of the whole pattern, tilted 20-60 degrees about different axes",
-        )
-
-    def ref_progress(it: int, rms: float) -> None:
-        if progress is not None:
-            progress(f"refining: iteration {it}, RMS {rms:.4f} px", min(0.99, 0.5 + 0.02 * it))
+    require_views(len(views), names, rejected, need, f"{label} pattern")
+    ref_progress = refinement_progress(progress)
 
     result = solve(views, size, ref_progress)
-    by = {
-        v.name: (r, p, q)
-        for v, r, p, q in zip(views, result.views, result.poses, result.residuals, strict=True)
-    }
-    rej = {r.name: r for r in rejected}
-    result.views = [by[n][0] if n in by else rej[n] for n in names]
-    result.poses = [by[n][1] if n in by else None for n in names]
-    result.residuals = [by[n][2] if n in by else None for n in names]
-    return result
+    return restore_input_order(result, names, [v.name for v in views], rejected)

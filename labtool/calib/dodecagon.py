@@ -11,10 +11,10 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..detect.polygon import PolygonDetection, PolygonDetectorConfig, detect_polygon
-from ..errors import DegenerateInputError, InputError
+from ..errors import InputError
 from .polygon import CalibrationResult, calibrate_polygon, min_views
 from .refine import RefineOptions
-from .views import PolygonView, ViewReport
+from .views import PolygonView, ViewReport, refinement_progress, require_views, restore_input_order
 
 
 def detect_views(
@@ -69,27 +69,10 @@ def calibrate_dodecagon_images(
     views = [PolygonView(n, d.vertices, d.edge_points) for n, d in zip(names, dets, strict=True) if d.ok]
     need = min_views(zero_skew=options.fix_skew, square_pixels=False)
     rejected = [ViewReport(n, False, d.reason) for n, d in zip(names, dets, strict=True) if not d.ok]
-    if len(views) < need:
-        detail = "; ".join(f"{r.name}: {r.reason}" for r in rejected[:3])
-        raise DegenerateInputError(
-            f"{len(views)} of {len(names)} images show the whole dodecagon, need at least {need}"
-            + (f" ({detail}{'; ...' if len(rejected) > 3 else ''})" if detail else ""),
-            advice="capture more views of the whole pattern, tilted 20-60 degrees about different axes",
-        )
-
-    def ref_progress(it: int, rms: float) -> None:
-        if progress is not None:
-            progress(f"refining: iteration {it}, RMS {rms:.4f} px", min(0.99, 0.5 + 0.02 * it))
+    require_views(len(views), names, rejected, need, "dodecagon")
+    ref_progress = refinement_progress(progress)
 
     result = calibrate_polygon(
         views, size, circumradius_mm=circumradius_mm, options=options, refine=refine, progress=ref_progress
     )
-    # Re-insert the rejected views so the audit follows the input order.
-    by_name = {r.name: r for r in result.views}
-    pose_by = dict(zip([v.name for v in views], [result.poses[i] for i in range(len(views))], strict=True))
-    res_by = dict(zip([v.name for v in views], [result.residuals[i] for i in range(len(views))], strict=True))
-    rej_by = {r.name: r for r in rejected}
-    result.views = [by_name.get(n) or rej_by[n] for n in names]
-    result.poses = [pose_by.get(n) for n in names]
-    result.residuals = [res_by.get(n) for n in names]
-    return result
+    return restore_input_order(result, names, [v.name for v in views], rejected)

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+
+from ..errors import DegenerateInputError
 
 
 @dataclass
@@ -41,3 +45,45 @@ class ViewReport:
             "n_points": self.n_points,
             "tilt_deg": self.tilt_deg,
         }
+
+
+def require_views(
+    n_usable: int, names: Sequence[str], rejected: Sequence[ViewReport], need: int, pattern: str
+) -> None:
+    """Raise :class:`DegenerateInputError` naming the first rejections when fewer than ``need``
+    of the images show the whole ``pattern``."""
+    if n_usable >= need:
+        return
+    detail = "; ".join(f"{r.name}: {r.reason}" for r in rejected[:3])
+    raise DegenerateInputError(
+        f"{n_usable} of {len(names)} images show the whole {pattern}, need at least {need}"
+        + (f" ({detail}{'; ...' if len(rejected) > 3 else ''})" if detail else ""),
+        advice="capture more views of the whole pattern, tilted 20-60 degrees about different axes",
+    )
+
+
+def refinement_progress(progress: Callable[[str, float], None] | None) -> Callable[[int, float], None]:
+    """``progress(message, fraction)`` for the refinement's iterations (the second half of the work)."""
+
+    def report(it: int, rms: float) -> None:
+        if progress is not None:
+            progress(f"refining: iteration {it}, RMS {rms:.4f} px", min(0.99, 0.5 + 0.02 * it))
+
+    return report
+
+
+def restore_input_order(
+    result: Any, names: Sequence[str], used_names: Sequence[str], rejected: Sequence[ViewReport]
+) -> Any:
+    """Put the views the detector rejected back into ``result``'s audit so that its ``views``,
+    ``poses`` and ``residuals`` follow the input ``names``; ``used_names`` are the names of the
+    views the calibration was given, in its order."""
+    by = {
+        n: (r, p, q)
+        for n, r, p, q in zip(used_names, result.views, result.poses, result.residuals, strict=True)
+    }
+    rej = {r.name: r for r in rejected}
+    result.views = [by[n][0] if n in by else rej[n] for n in names]
+    result.poses = [by[n][1] if n in by else None for n in names]
+    result.residuals = [by[n][2] if n in by else None for n in names]
+    return result
