@@ -41,6 +41,7 @@ from labtool.calib.polygon import linear_polygon_calibration
 from labtool.calib.views import PolygonView
 from labtool.errors import DegenerateInputError
 from labtool.patterns.chessboard import chessboard_layout
+from labtool.sim.protocols import spec_protocol_pose
 
 K_TRUE = np.array([[1000.0, 2.0, 200.0], [0.0, 900.0, 100.0], [0.0, 0.0, 1.0]])
 TRUE = np.array([1000.0, 900.0, 2.0, 200.0, 100.0])  # fu, fv, s, u0, v0
@@ -60,18 +61,7 @@ def protocol_pose(
 ) -> tuple[np.ndarray, np.ndarray]:
     """A pose ``x_cam = R X + t`` of spec 0.7 (tilt drawn in 20-60 degrees unless given; the
     distance 8-12 units times ``far``)."""
-    th = np.deg2rad(rng.uniform(20, 60) if tilt_deg is None else tilt_deg)
-    ph = rng.uniform(0, 2 * np.pi)
-    d = far * rng.uniform(8, 12)
-    C = d * np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
-    T = np.array([*rng.uniform(-1, 1, 2), 0.0])
-    z = (T - C) / np.linalg.norm(T - C)
-    a = np.array([0.0, 0.0, 1.0]) if abs(z[2]) <= 0.9 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(a, z)
-    x /= np.linalg.norm(x)
-    R0 = np.array([x, np.cross(z, x), z])
-    R = g.rotation_about(np.array([0.0, 0.0, 1.0]), rng.uniform(0, 2 * np.pi)) @ R0
-    return R, -R @ C
+    return spec_protocol_pose(rng, (20.0, 60.0) if tilt_deg is None else tilt_deg, (8.0 * far, 12.0 * far))
 
 
 def project(R: np.ndarray, t: np.ndarray, XY: np.ndarray) -> np.ndarray:

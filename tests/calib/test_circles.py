@@ -21,6 +21,7 @@ from labtool.errors import DegenerateInputError
 from labtool.models.camera import CameraModel
 from labtool.patterns.circles import edge_circles, intersecting_circles_layout
 from labtool.sim.datasets import target_views
+from labtool.sim.protocols import spec_protocol_pose
 from labtool.sim.render import RenderSettings
 
 K_TRUE = np.array([[1000.0, 2.0, 200.0], [0.0, 900.0, 100.0], [0.0, 0.0, 1.0]])
@@ -37,17 +38,7 @@ TOL = {
 
 
 def _pose(rng):
-    th, ph, d = np.deg2rad(rng.uniform(20, 60)), rng.uniform(0, 2 * np.pi), rng.uniform(8, 12)
-    C = d * np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
-    z = np.array([*rng.uniform(-1, 1, 2), 0.0]) - C
-    z /= np.linalg.norm(z)
-    a = np.array([0.0, 0.0, 1.0]) if abs(z[2]) <= 0.9 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(a, z)
-    x /= np.linalg.norm(x)
-    R = g.rotation_about(np.array([0.0, 0.0, 1.0]), rng.uniform(0, 2 * np.pi)) @ np.array(
-        [x, np.cross(z, x), z]
-    )
-    return R, -R @ C
+    return spec_protocol_pose(rng)
 
 
 def _points(rng, R, t, c, r, n, sigma, K=K_TRUE):

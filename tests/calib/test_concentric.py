@@ -20,6 +20,7 @@ from labtool.calib.concentric import (
 from labtool.errors import DegenerateInputError
 from labtool.patterns.circles import concentric_layout
 from labtool.sim.datasets import default_camera, target_views
+from labtool.sim.protocols import spec_protocol_pose
 from labtool.sim.render import RenderSettings
 
 K_TRUE = np.array([[1000.0, 2.0, 200.0], [0.0, 900.0, 100.0], [0.0, 0.0, 1.0]])
@@ -36,18 +37,8 @@ TOL = {
 
 
 def _pose(rng, tilt=None):
-    th = np.deg2rad(rng.uniform(20, 60) if tilt is None else tilt)
-    ph, d = rng.uniform(0, 2 * np.pi), rng.uniform(8, 12)
-    C = d * np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
-    z = np.array([*rng.uniform(-1, 1, 2), 0.0]) - C
-    z /= np.linalg.norm(z)
-    a = np.array([0.0, 0.0, 1.0]) if abs(z[2]) <= 0.9 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(a, z)
-    x /= np.linalg.norm(x)
-    R = g.rotation_about(np.array([0.0, 0.0, 1.0]), rng.uniform(0, 2 * np.pi)) @ np.array(
-        [x, np.cross(z, x), z]
-    )
-    return K_TRUE @ np.column_stack([R[:, 0], R[:, 1], -R @ C])
+    R, t = spec_protocol_pose(rng, (20.0, 60.0) if tilt is None else tilt)
+    return K_TRUE @ np.column_stack([R[:, 0], R[:, 1], t])
 
 
 def _points(rng, H, r, n, sigma):

@@ -16,6 +16,7 @@ from labtool.calib.polygon import image_normaliser, linear_polygon_calibration, 
 from labtool.calib.views import PolygonView
 from labtool.errors import DegenerateInputError, ShapeError
 from labtool.patterns.dodecagon import regular_polygon_vertices
+from labtool.sim.protocols import spec_protocol_pose
 
 K_BOOK = np.array([[1000.0, 2.0, 200.0], [0.0, 900.0, 100.0], [0.0, 0.0, 1.0]])  # spec 0.7
 K_CENTRED = np.diag([1000.0, 900.0, 1.0])  # spec 2.6 one-view check
@@ -46,19 +47,7 @@ PARAMS = ("fu", "fv", "s", "u0", "v0")
 
 
 def protocol_pose(rng) -> tuple[np.ndarray, np.ndarray]:
-    th = np.radians(rng.uniform(20, 60))
-    ph = rng.uniform(0, 2 * np.pi)
-    C = rng.uniform(8, 12) * np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
-    T = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), 0.0])
-    z = (T - C) / np.linalg.norm(T - C)
-    a = np.array([0.0, 0.0, 1.0]) if abs(z[2]) <= 0.9 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(a, z)
-    x /= np.linalg.norm(x)
-    R0 = np.vstack([x, np.cross(z, x), z])
-    psi = rng.uniform(0, 2 * np.pi)
-    Rz = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1.0]])
-    R = Rz @ R0
-    return R, -R @ C
+    return spec_protocol_pose(rng)
 
 
 def project_polygon(K, R, t, phase, n_sides=12) -> tuple[np.ndarray, np.ndarray]:

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from labtool import geometry as g
 from labtool.errors import DegenerateInputError, ShapeError
+from labtool.sim.protocols import spec_protocol_pose
 
 TOL = {
     "identity": 1e-12,  # |m_J^T Theta m_J| for unit m_J and unit-Frobenius Theta (spec 1)
@@ -26,19 +27,7 @@ K_BOOK = np.array([[1000, 2, 200], [0, 900, 100], [0, 0, 1.0]])
 
 def protocol_pose(rng) -> tuple[np.ndarray, np.ndarray]:
     """Spec 0.7: tilt 20-60 deg, azimuth, distance 8-12, look-at target in [-1, 1]^2, roll."""
-    th = np.radians(rng.uniform(20, 60))
-    ph = rng.uniform(0, 2 * np.pi)
-    C = rng.uniform(8, 12) * np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
-    T = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), 0.0])
-    z = (T - C) / np.linalg.norm(T - C)
-    a = np.array([0.0, 0.0, 1.0]) if abs(z[2]) <= 0.9 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(a, z)
-    x /= np.linalg.norm(x)
-    R0 = np.vstack([x, np.cross(z, x), z])
-    psi = rng.uniform(0, 2 * np.pi)
-    Rz = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1.0]])
-    R = Rz @ R0
-    return R, -R @ C
+    return spec_protocol_pose(rng)
 
 
 def imaged_circular_point(K, R, t) -> np.ndarray:
