@@ -27,7 +27,7 @@ from ..errors import DegenerateInputError, InputError
 from ..geometry.conic_pencil import intersect_conics, intersect_conics_quartic
 from ..models.camera import CameraModel
 from .polygon import FRONTO_PARALLEL_DIAGONALS, CalibrationResult, image_normaliser, min_views
-from .refine import PlanarTarget, RefineOptions, TargetObservation, refine_planar
+from .refine import PlanarTarget, RefineOptions, TargetObservation, refine_dropping_outliers
 from .views import ViewReport
 
 
@@ -258,22 +258,18 @@ def refine_circle_views(
         )
     need = min_views(zero_skew=options.fix_skew, square_pixels=False)
     thin = {i: [_subsample(p, max_points) for p in views[i].edge_points] for i in used}
-    while True:
-        obs = [TargetObservation(np.zeros((0, 2)), [], thin[i]) for i in used]
-        res = refine_planar(cam0, [poses[i] for i in used], target, obs, options, progress=progress)
-        med = float(np.median(res.view_rms_px))
-        worst = int(np.argmax(res.view_rms_px))
-        if res.view_rms_px[worst] > max(outlier_factor * med, 0.3) and len(used) > need:
-            i = used.pop(worst)
-            reports[i].used = False
-            reports[i].rms_px = float(res.view_rms_px[worst])
-            reports[i].reason = (
-                f"residual {res.view_rms_px[worst]:.2f} px is over {outlier_factor:g}x the median "
-                f"{med:.2f} px: the pattern moved, bent or was misdetected"
-            )
-            poses[i] = None
-            continue
-        break
+    res = refine_dropping_outliers(
+        cam0,
+        poses,
+        used,
+        lambda i: TargetObservation(np.zeros((0, 2)), [], thin[i]),
+        target,
+        reports,
+        options,
+        outlier_factor=outlier_factor,
+        min_views=need,
+        progress=progress,
+    )
     residuals: list = [None] * len(views)
     for k, i in enumerate(used):
         poses[i] = res.poses[k]

@@ -29,7 +29,7 @@ from ..geometry.conic_pencil import ConcentricSolution, concentric_centre
 from .circles import CircleView, refine_circle_views, solve_K
 from .polygon import FRONTO_PARALLEL_DIAGONALS, CalibrationResult, image_normaliser, min_views
 from .refine import RefineOptions
-from .views import ViewReport, refinement_progress, require_views, restore_input_order
+from .views import ViewReport, image_size_of, refinement_progress, require_views, restore_input_order
 
 ROW_KINDS = ("orthogonality", "circular_points")
 
@@ -225,14 +225,7 @@ def calibrate_circle_images(images, names, identify, solve, label, options, prog
 
     size, views, rejected = None, [], []
     for k, (img, name) in enumerate(zip(images, names, strict=True)):
-        s = (int(img.shape[1]), int(img.shape[0]))
-        if size is None:
-            size = s
-        elif s != size:
-            raise InputError(
-                f"{name}: image size {s[0]}x{s[1]} differs from {size[0]}x{size[1]} of the others",
-                advice="calibrate one camera (one image size) at a time",
-            )
+        size = image_size_of(img, name, size)
         det = detect_ellipses(img)
         pts, reason = identify(det.ellipses) if det.ok else (None, det.reason)
         if pts is None:

@@ -14,7 +14,14 @@ from ..detect.polygon import PolygonDetection, PolygonDetectorConfig, detect_pol
 from ..errors import InputError
 from .polygon import CalibrationResult, calibrate_polygon, min_views
 from .refine import RefineOptions
-from .views import PolygonView, ViewReport, refinement_progress, require_views, restore_input_order
+from .views import (
+    PolygonView,
+    ViewReport,
+    image_size_of,
+    refinement_progress,
+    require_views,
+    restore_input_order,
+)
 
 
 def detect_views(
@@ -30,14 +37,7 @@ def detect_views(
     size = None
     dets = []
     for i, (img, name) in enumerate(zip(images, names, strict=True)):
-        s = (int(img.shape[1]), int(img.shape[0]))
-        if size is None:
-            size = s
-        elif s != size:
-            raise InputError(
-                f"{name}: image size {s[0]}x{s[1]} differs from {size[0]}x{size[1]} of the others",
-                advice="calibrate one camera (one image size) at a time",
-            )
+        size = image_size_of(img, name, size)
         dets.append(detect_polygon(img, config))
         if progress is not None:
             progress(i + 1, len(images), name)

@@ -207,7 +207,7 @@ def calibrate_polygon(
     Raises :class:`DegenerateInputError` (with advice) when the views do not determine K.
     """
     from ..models.camera import CameraModel
-    from .refine import RefineOptions, TargetObservation, pose_from_homography, refine_planar
+    from .refine import RefineOptions, TargetObservation, pose_from_homography, refine_dropping_outliers
 
     options = options or RefineOptions()
     K_lin, reports = linear_polygon_calibration(views, image_size, zero_skew=options.fix_skew)
@@ -223,30 +223,23 @@ def calibrate_polygon(
     if not refine:
         return CalibrationResult(cam0, K_lin, float("nan"), {}, reports, poses_all, [], [None] * len(views))
     residuals_all: list = [None] * len(views)
-    while True:
-        obs = [
-            TargetObservation(
-                np.asarray(views[i].vertices, float), list(views[i].edge_points) or [np.zeros((0, 2))] * n
-            )
-            for i in used
-        ]
-        res = refine_planar(cam0, [poses_all[i] for i in used], target, obs, options, progress=progress)
-        med = float(np.median(res.view_rms_px))
-        worst = int(np.argmax(res.view_rms_px))
-        limit = max(outlier_factor * med, 0.3)
-        if res.view_rms_px[worst] > limit and len(used) > min_views(
-            zero_skew=options.fix_skew, square_pixels=False
-        ):
-            i = used.pop(worst)
-            reports[i].used = False
-            reports[i].rms_px = float(res.view_rms_px[worst])
-            reports[i].reason = (
-                f"residual {res.view_rms_px[worst]:.2f} px is over {outlier_factor:g}x the median "
-                f"{med:.2f} px: the pattern moved, bent or was misdetected"
-            )
-            poses_all[i] = None
-            continue
-        break
+
+    def observe(i: int) -> TargetObservation:
+        v = views[i]
+        return TargetObservation(np.asarray(v.vertices, float), list(v.edge_points) or [np.zeros((0, 2))] * n)
+
+    res = refine_dropping_outliers(
+        cam0,
+        poses_all,
+        used,
+        observe,
+        target,
+        reports,
+        options,
+        outlier_factor=outlier_factor,
+        min_views=min_views(zero_skew=options.fix_skew, square_pixels=False),
+        progress=progress,
+    )
     for k, i in enumerate(used):
         poses_all[i] = res.poses[k]
         reports[i].rms_px = float(res.view_rms_px[k])

@@ -369,3 +369,38 @@ def _standard_deviations(res, pk: _Packing, n_res: int, r: np.ndarray) -> dict[s
         return {}
     names = pk.intr_names + pk.dist_names
     return {n: float(np.sqrt(max(cov[i, i], 0.0))) for i, n in enumerate(names)}
+
+
+def refine_dropping_outliers(
+    camera: CameraModel,
+    poses: list,
+    used: list[int],
+    observe: Callable[[int], TargetObservation],
+    target: PlanarTarget,
+    reports: list,
+    options: RefineOptions,
+    *,
+    outlier_factor: float,
+    min_views: int,
+    progress: Callable[[int, float], None] | None = None,
+) -> RefineResult:
+    """:func:`refine_planar` on the views ``used`` (indices into ``poses``, ``reports`` and the
+    input), dropping the worst view while its RMS exceeds ``outlier_factor`` times the median
+    (and 0.3 px) and more than ``min_views`` remain. A dropped view's report says why and its
+    pose becomes None; ``used`` keeps the views of the returned result, in its order."""
+    while True:
+        res = refine_planar(
+            camera, [poses[i] for i in used], target, [observe(i) for i in used], options, progress=progress
+        )
+        med = float(np.median(res.view_rms_px))
+        worst = int(np.argmax(res.view_rms_px))
+        if res.view_rms_px[worst] <= max(outlier_factor * med, 0.3) or len(used) <= min_views:
+            return res
+        i = used.pop(worst)
+        reports[i].used = False
+        reports[i].rms_px = float(res.view_rms_px[worst])
+        reports[i].reason = (
+            f"residual {res.view_rms_px[worst]:.2f} px is over {outlier_factor:g}x the median "
+            f"{med:.2f} px: the pattern moved, bent or was misdetected"
+        )
+        poses[i] = None

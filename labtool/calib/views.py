@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import DegenerateInputError
+from ..errors import DegenerateInputError, InputError
 
 
 @dataclass
@@ -87,3 +87,15 @@ def restore_input_order(
     result.poses = [by[n][1] if n in by else None for n in names]
     result.residuals = [by[n][2] if n in by else None for n in names]
     return result
+
+
+def image_size_of(image: np.ndarray, name: str, size: tuple[int, int] | None) -> tuple[int, int]:
+    """``(width, height)`` of ``image``; raises :class:`InputError` if it differs from ``size``
+    (the size of the images seen so far, None for the first)."""
+    s = (int(image.shape[1]), int(image.shape[0]))
+    if size is not None and s != size:
+        raise InputError(
+            f"{name}: image size {s[0]}x{s[1]} differs from {size[0]}x{size[1]} of the others",
+            advice="calibrate one camera (one image size) at a time",
+        )
+    return s
