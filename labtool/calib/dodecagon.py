@@ -66,7 +66,11 @@ def calibrate_dodecagon_images(
             progress(f"detected {i}/{n}: {name}", 0.5 * i / n)
 
     dets, size = detect_views(images, names, progress=det_progress)
-    views = [PolygonView(n, d.vertices, d.edge_points) for n, d in zip(names, dets, strict=True) if d.ok]
+    views = [
+        PolygonView(n, d.vertices, d.edge_points, d.edge_sigma)
+        for n, d in zip(names, dets, strict=True)
+        if d.ok
+    ]
     need = min_views(zero_skew=options.fix_skew, square_pixels=False)
     rejected = [ViewReport(n, False, d.reason) for n, d in zip(names, dets, strict=True) if not d.ok]
     require_views(len(views), names, rejected, need, "dodecagon")

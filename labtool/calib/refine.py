@@ -43,6 +43,23 @@ class RefineOptions:
     k3: also estimate the sixth-order radial term (else held at its initial value).
     tangential: estimate p1, p2 (else held at 0).
     loss, f_scale_px: scipy robust loss and its scale (px); residuals beyond it are down-weighted.
+        ``f_scale_px = None`` (default) scales the loss to the measured spread of the residuals
+        after the first round: ``2.5 x 1.4826 x MAD`` (so the loss acts on outliers, not on the
+        bulk, whatever the noise level).
+    edge_offset: ``"global"`` (default), ``"per-view"`` or ``"none"``: estimate a shift of the
+        detected edges along their dark-to-bright normal proportional to each edge point's
+        measured blur width (``kappa * sigma_px``). A camera response that is not linear (sRGB,
+        gamma, JPEG) moves the mid-level crossing of a blurred edge by an amount proportional to
+        the blur, the same for every view of one camera (for a power-law response it does not
+        depend on the exposure); ``kappa`` absorbs it and stays near 0 for a linear camera. One
+        ``kappa`` per view is nearly degenerate with the view's distance. Points given without a
+        blur width shift by ``kappa`` px.
+    ink_offset: estimate one printed-edge offset (mm, ink grows into the paper when positive)
+        for circle targets: a laser printer's ink spread changes the printed radii. (A regular
+        polygon needs none: a uniform offset of its sides is a scaling, absorbed by the poses.)
+    vertices_with_edges: also fit the detector's vertices where a view has edge points (the
+        vertices are derived from the same edges, under the detector's own lens model; by default
+        they only start the refinement).
     outer_iterations: foot re-computation rounds.
     """
 
@@ -51,7 +68,10 @@ class RefineOptions:
     k3: bool = False
     tangential: bool = True
     loss: str = "huber"
-    f_scale_px: float = 0.5
+    f_scale_px: float | None = None
+    edge_offset: str = "global"
+    ink_offset: bool = False
+    vertices_with_edges: bool = False
     outer_iterations: int = 3
     max_nfev: int = 200
 
@@ -63,11 +83,15 @@ class TargetObservation:
     points: (P, 2) px, matching ``PlanarTarget.points`` row for row (P may be 0).
     edge_points: per side of ``PlanarTarget.sides``, (M_k, 2) px.
     circle_points: per circle of ``PlanarTarget.circles``, (M_c, 2) px (empty list: none seen).
+    edge_sigma, circle_sigma: optional per side / circle, each edge point's measured blur width
+        (M,) px (the Gaussian sigma whose slope matches the profile's); empty: not measured.
     """
 
     points: np.ndarray
     edge_points: list[np.ndarray] = field(default_factory=list)
     circle_points: list[np.ndarray] = field(default_factory=list)
+    edge_sigma: list[np.ndarray] = field(default_factory=list)
+    circle_sigma: list[np.ndarray] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -76,11 +100,16 @@ class PlanarTarget:
 
     points: (P, 2) model points (P may be 0); sides: straight sides as index pairs into
     ``points``; circles: ``((cx, cy), radius)`` of each circle whose edge points are observed.
+    sides_dark_inside: the polygon is ink inside its sides (dark-to-bright normals point out).
+    circles_dark_inside: per circle, whether the ink lies inside that edge (a disc or a ring's
+    outer edge) or outside it (a ring's inner edge); empty: all dark inside.
     """
 
     points: np.ndarray
     sides: tuple[tuple[int, int], ...]
     circles: tuple[tuple[tuple[float, float], float], ...] = ()
+    sides_dark_inside: bool = True
+    circles_dark_inside: tuple[bool, ...] = ()
 
 
 @dataclass
@@ -91,6 +120,10 @@ class RefineResult:
     view_rms_px: per view. std: one-sigma standard deviations keyed by parameter name
     (``fx, fy, cx, cy, [skew], k1, k2, p1, p2, [k3]``). rms_history: RMS after each iteration.
     residuals: per view, (vertex residual vectors (P, 2), edge points (M, 2), edge residuals (M,)).
+    kappa: per view, the estimated edge shift per px of blur (see ``RefineOptions.edge_offset``).
+    ink_mm: the estimated printed-edge offset (0 when not estimated).
+    f_scale_px: the robust loss's scale that was used.
+    std_inflation: the factor applied to the standard deviations for correlated edge points.
     """
 
     camera: CameraModel
@@ -100,6 +133,10 @@ class RefineResult:
     std: dict[str, float]
     rms_history: list[float]
     residuals: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+    kappa: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    ink_mm: float = 0.0
+    f_scale_px: float = float("nan")
+    std_inflation: float = 1.0
 
 
 def pose_from_homography(K: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -118,27 +155,56 @@ def pose_from_homography(K: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 class _Packing:
-    """Parameter vector layout: intrinsics, distortion, then 6 per view (rvec, t)."""
+    """Parameter vector layout: intrinsics, distortion, [ink offset mm], [global kappa], then per
+    view (rvec, t[, kappa])."""
 
-    def __init__(self, options: RefineOptions, n_views: int):
+    def __init__(self, options: RefineOptions, n_views: int, *, ink: bool = False):
         self.intr_names = ["fx", "fy", "cx", "cy"] + ([] if options.fix_skew else ["skew"])
         radial = ["k1", "k2"][: options.radial_terms]
         self.dist_names = (
             radial + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
         )
-        self.n_global = len(self.intr_names) + len(self.dist_names)
+        if options.edge_offset not in ("global", "per-view", "none"):
+            raise ValueError(f"edge_offset must be global, per-view or none, not {options.edge_offset!r}")
+        kappa = ["kappa"] if options.edge_offset == "global" else []
+        self.extra_names = (["ink_mm"] if ink else []) + kappa
+        self.n_global = len(self.intr_names) + len(self.dist_names) + len(self.extra_names)
         self.n_views = n_views
-        self.size = self.n_global + 6 * n_views
+        self.per_view = 7 if options.edge_offset == "per-view" else 6
+        self.size = self.n_global + self.per_view * n_views
 
-    def pack(self, cam: CameraModel, poses: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    def pack(
+        self,
+        cam: CameraModel,
+        poses: list[tuple[np.ndarray, np.ndarray]],
+        ink_mm: float = 0.0,
+        kappa: np.ndarray | None = None,
+    ) -> np.ndarray:
         K, d = cam.K, cam.dist
         intr = [K[0, 0], K[1, 1], K[0, 2], K[1, 2]] + ([] if "skew" not in self.intr_names else [K[0, 1]])
         dmap = dict(zip(["k1", "k2", "p1", "p2", "k3"], d, strict=True))
-        x = [*intr, *[dmap[n] for n in self.dist_names]]
-        for R, t in poses:
+        extra = {"ink_mm": ink_mm, "kappa": 0.0 if kappa is None else float(np.mean(kappa))}
+        x = [*intr, *[dmap[n] for n in self.dist_names], *[extra[n] for n in self.extra_names]]
+        for v, (R, t) in enumerate(poses):
             x.extend(g.rvec_from_R(R))
             x.extend(t)
+            if self.per_view == 7:
+                x.append(0.0 if kappa is None else float(kappa[v]))
         return np.asarray(x, float)
+
+    def _extra(self, x: np.ndarray, name: str) -> float:
+        if name not in self.extra_names:
+            return 0.0
+        return float(x[self.n_global - len(self.extra_names) + self.extra_names.index(name)])
+
+    def ink(self, x: np.ndarray) -> float:
+        return self._extra(x, "ink_mm")
+
+    def kappa(self, x: np.ndarray) -> np.ndarray:
+        """Per view edge shift per px of blur."""
+        if self.per_view == 7:
+            return x[self.n_global + 6 :: self.per_view][: self.n_views].copy()
+        return np.full(self.n_views, self._extra(x, "kappa"))
 
     def unpack(
         self, x: np.ndarray, base: CameraModel
@@ -149,13 +215,13 @@ class _Packing:
         d = dict(zip(["k1", "k2", "p1", "p2", "k3"], base.dist, strict=True))
         if "p1" not in self.dist_names:
             d["p1"] = d["p2"] = 0.0
-        for name, v in zip(self.dist_names, x[ni : self.n_global], strict=True):
+        for name, v in zip(self.dist_names, x[ni : ni + len(self.dist_names)], strict=True):
             d[name] = v
         K = np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
         cam = CameraModel(K, [d["k1"], d["k2"], d["p1"], d["p2"], d["k3"]], base.image_size)
         poses = []
         for v in range(self.n_views):
-            p = x[self.n_global + 6 * v : self.n_global + 6 * v + 6]
+            p = x[self.n_global + self.per_view * v : self.n_global + self.per_view * v + 6]
             poses.append((g.R_from_rvec(p[:3]), p[3:]))
         return cam, poses
 
@@ -199,6 +265,13 @@ def _circle_points(obs: TargetObservation, n_circles: int) -> list[np.ndarray]:
     ]
 
 
+def _sigmas(given: list[np.ndarray], k: int, n: int) -> np.ndarray:
+    """Blur widths (n,) of the k-th edge, ones when not measured."""
+    if k < len(given) and len(given[k]) == n:
+        return np.nan_to_num(np.asarray(given[k], float), nan=1.0)
+    return np.ones(n)
+
+
 def refine_planar(
     camera: CameraModel,
     poses: list[tuple[np.ndarray, np.ndarray]],
@@ -215,17 +288,28 @@ def refine_planar(
     """
     if len(observations) != len(poses):
         raise DegenerateInputError(f"{len(poses)} poses for {len(observations)} views")
-    pk = _Packing(options, len(observations))
+    circles = [(np.asarray(c, float), float(r)) for c, r in target.circles]
+    dark_in = list(target.circles_dark_inside) or [True] * len(circles)
+    pk = _Packing(options, len(observations), ink=options.ink_offset and bool(circles))
     x = pk.pack(camera, poses)
     history: list[float] = []
     sides = [(target.points[i], target.points[j]) for i, j in target.sides]
+    centre = target.points.mean(axis=0) if len(target.points) else np.zeros(2)
+    side_pol = 1.0 if target.sides_dark_inside else -1.0
     # Residuals of view v depend on the globals and on pose v only: a forward-difference
-    # Jacobian needs one evaluation per global parameter and six for all the poses together.
-    circles = [(np.asarray(c, float), float(r)) for c, r in target.circles]
+    # Jacobian needs one evaluation per global parameter and one per pose parameter for all
+    # the views together.
     circle_obs = [_circle_points(o, len(circles)) for o in observations]
-    counts = [
-        2 * len(o.points) + sum(len(e) for e in o.edge_points) + sum(map(len, c))
+    circle_sig = [
+        [_sigmas(o.circle_sigma, k, len(p)) for k, p in enumerate(c)]
         for o, c in zip(observations, circle_obs, strict=True)
+    ]
+    use_vertices = [
+        options.vertices_with_edges or not any(len(e) for e in o.edge_points) for o in observations
+    ]
+    counts = [
+        (2 * len(o.points) if uv else 0) + sum(len(e) for e in o.edge_points) + sum(map(len, c))
+        for o, c, uv in zip(observations, circle_obs, use_vertices, strict=True)
     ]
     if sum(counts) == 0:
         raise DegenerateInputError("the views hold no points to refine on")
@@ -233,35 +317,45 @@ def refine_planar(
     row_start = np.concatenate([[0], np.cumsum(counts)]).astype(int)
     feet = _feet(camera, poses, target, observations)
 
-    def side_cache(feet) -> list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
-        """Per view: the feet on the sides (M, 2) mm, their tangent steps and the edge points."""
+    def side_cache(feet) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None]:
+        """Per view: the feet on the sides (M, 2) mm, their tangent steps, the edge points and
+        their blur widths."""
         out = []
         for v, obs in enumerate(observations):
-            Fs, Es, Ps = [], [], []
+            Fs, Es, Ps, Ss = [], [], [], []
             for k, ((A, B), pts) in enumerate(zip(sides, obs.edge_points, strict=True)):
                 if len(pts):
                     Fs.append(A + feet[v][k][:, None] * (B - A))
                     Es.append(np.broadcast_to(1e-3 * (B - A), (len(pts), 2)))
                     Ps.append(np.asarray(pts, float))
-            out.append((np.concatenate(Fs), np.concatenate(Es), np.concatenate(Ps)) if Fs else None)
+                    Ss.append(_sigmas(obs.edge_sigma, k, len(pts)))
+            out.append(
+                (np.concatenate(Fs), np.concatenate(Es), np.concatenate(Ps), np.concatenate(Ss))
+                if Fs
+                else None
+            )
         return out
 
     def residuals(x: np.ndarray, cache=None, per_view: bool = False):
         cam, ps = pk.unpack(x, camera)
         K, dist = cam.K, cam.dist
+        kappa = pk.kappa(x)
+        ink = pk.ink(x)
         out, detail = [], []
         for v, ((R, t), obs) in enumerate(zip(ps, observations, strict=True)):
             rv = _project(K, dist, R, t, target.points) - obs.points
             res_e, pts_e = [], []
             if cache[v] is not None:  # all sides of the view in one projection
-                F, Eps, P = cache[v]
+                F, Eps, P, S = cache[v]
                 m = len(F)
-                q = _project(K, dist, R, t, np.concatenate([F, F + Eps, F - Eps]))
-                tang = q[m : 2 * m] - q[2 * m :]
+                q = _project(K, dist, R, t, np.concatenate([F, F + Eps, F - Eps, centre[None]]))
+                tang = q[m : 2 * m] - q[2 * m : 3 * m]
                 nrm = np.c_[-tang[:, 1], tang[:, 0]] / np.linalg.norm(tang, axis=1)[:, None]
-                res_e.append(np.einsum("ij,ij->i", P - q[:m], nrm))
+                # orient each normal from ink to paper: away from the imaged target centre
+                nrm *= side_pol * np.sign(np.einsum("ij,ij->i", q[:m] - q[3 * m], nrm))[:, None]
+                res_e.append(np.einsum("ij,ij->i", P - q[:m], nrm) - kappa[v] * S)
                 pts_e.append(P)
-            for (C, r), pts in zip(circles, circle_obs[v], strict=True):
+            for (C, r), pts, sig, din in zip(circles, circle_obs[v], circle_sig[v], dark_in, strict=True):
                 if len(pts) == 0:
                     continue
                 # the foot on a circle follows the parameters (back-projection inside the cost):
@@ -270,14 +364,19 @@ def refine_planar(
                 d = _back_project(cam, R, t, pts) - C
                 phi = np.nan_to_num(np.arctan2(d[:, 1], d[:, 0]))
                 eps = 1e-4
-                F = [C + r * np.c_[np.cos(phi + e), np.sin(phi + e)] for e in (0.0, eps, -eps)]
+                pol = 1.0 if din else -1.0
+                rr = r + pol * ink
+                F = [C + rr * np.c_[np.cos(phi + e), np.sin(phi + e)] for e in (0.0, eps, -eps)]
                 f, fp, fm = (_project(K, dist, R, t, X) for X in F)
+                c_img = _project(K, dist, R, t, C[None])[0]
                 tang = fp - fm
                 nrm = np.c_[-tang[:, 1], tang[:, 0]] / np.linalg.norm(tang, axis=1)[:, None]
-                res_e.append(np.einsum("ij,ij->i", pts - f, nrm))
+                nrm *= pol * np.sign(np.einsum("ij,ij->i", f - c_img, nrm))[:, None]
+                res_e.append(np.einsum("ij,ij->i", pts - f, nrm) - kappa[v] * sig)
                 pts_e.append(pts)
             re = np.concatenate(res_e) if res_e else np.zeros(0)
-            out.append(rv.ravel())
+            if use_vertices[v]:
+                out.append(rv.ravel())
             out.append(re)
             if per_view:
                 detail.append((rv, np.vstack(pts_e) if pts_e else np.zeros((0, 2)), re))
@@ -292,8 +391,8 @@ def refine_planar(
             xp = x.copy()
             xp[j] += h
             J[:, j] = (residuals(xp, cache=cache) - r0) / h
-        for j in range(6):
-            idx = pk.n_global + 6 * np.arange(pk.n_views) + j
+        for j in range(pk.per_view):
+            idx = pk.n_global + pk.per_view * np.arange(pk.n_views) + j
             h = 1.5e-8 * np.maximum(1.0, np.abs(x[idx]))
             xp = x.copy()
             xp[idx] += h
@@ -313,18 +412,23 @@ def refine_planar(
             progress(it[0], rms)
 
     res = None
+    f_scale = options.f_scale_px
     for outer in range(options.outer_iterations):
         # The first round converges from the initial guess with plain least squares (fast); later
-        # rounds, started near the optimum, apply the robust loss.
-        loss = "linear" if outer == 0 and options.outer_iterations > 1 else options.loss
+        # rounds, started near the optimum, apply the robust loss, scaled to the residuals'
+        # measured spread unless a scale was given.
+        robust = not (outer == 0 and options.outer_iterations > 1)
+        if robust and f_scale is None:
+            r_now = residuals(x, cache=side_cache(feet))
+            f_scale = max(2.5 * robust_sigma(r_now), 1e-3)
         res = least_squares(
             residuals,
             x,
             jac=jacobian,
             method="trf",
             tr_solver="exact",
-            loss=loss,
-            f_scale=options.f_scale_px,
+            loss=options.loss if robust else "linear",
+            f_scale=f_scale if robust else 1.0,
             x_scale="jac",
             max_nfev=options.max_nfev,
             kwargs={"cache": side_cache(feet)},
@@ -343,8 +447,11 @@ def refine_planar(
             break
     r, detail = residuals(x, cache=side_cache(feet), per_view=True)
     cam, ps = pk.unpack(x, camera)
-    view_rms = np.array([np.sqrt(np.mean(np.r_[d[0].ravel() ** 2, d[2] ** 2])) for d in detail])
-    std = _standard_deviations(res, pk, n_res, r)
+    view_rms = np.array(
+        [np.sqrt(np.mean(d[2] ** 2)) if len(d[2]) else np.sqrt(np.mean(d[0] ** 2)) for d in detail]
+    )
+    inflation = correlation_inflation([d[2] for d in detail])
+    std = _standard_deviations(res, pk, n_res, r, inflation)
     return RefineResult(
         camera=cam,
         poses=ps,
@@ -353,22 +460,76 @@ def refine_planar(
         std=std,
         rms_history=history,
         residuals=detail,
+        kappa=pk.kappa(x),
+        ink_mm=pk.ink(x),
+        f_scale_px=float(f_scale) if f_scale is not None else float("nan"),
+        std_inflation=inflation,
     )
 
 
-def _standard_deviations(res, pk: _Packing, n_res: int, r: np.ndarray) -> dict[str, float]:
+def robust_sigma(r: np.ndarray) -> float:
+    """The residuals' spread by the median absolute deviation, ``1.4826 MAD`` (a Gaussian's
+    sigma, unmoved by a minority of outliers)."""
+    r = np.asarray(r, float)
+    if r.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(r - np.median(r))))
+
+
+def correlation_inflation(per_view_residuals: list[np.ndarray], max_lag: int = 20) -> float:
+    """Factor by which the standard deviations of a fit on densely sampled edge points must grow
+    because neighbouring points' errors are correlated (profiles overlap, blur and the sensor
+    share pixels): ``sqrt(1 + 2 sum_k rho_k)`` from the residuals' autocorrelation ``rho_k``
+    along each view's point sequence (lags 1..``max_lag``, summed while positive). At least 1.
+    """
+    num = np.zeros(max_lag + 1)
+    den = np.zeros(max_lag + 1)
+    for r in per_view_residuals:
+        r = np.asarray(r, float)
+        if len(r) < 3 * max_lag:
+            continue
+        r = r - np.median(r)
+        c = 1.4826 * np.median(np.abs(r)) * 3
+        r = np.clip(r, -c, c) if c > 0 else r
+        for k in range(max_lag + 1):
+            num[k] += float(r[: len(r) - k] @ r[k:])
+            den[k] += len(r) - k
+    if den[0] == 0 or num[0] <= 0:
+        return 1.0
+    acov = num / np.maximum(den, 1)
+    rho = acov[1:] / acov[0]
+    total = 0.0
+    for v in rho:
+        if v <= 0:
+            break
+        total += v
+    return float(np.sqrt(1.0 + 2.0 * total))
+
+
+def _standard_deviations(
+    res, pk: _Packing, n_res: int, r: np.ndarray, inflation: float = 1.0
+) -> dict[str, float]:
     """One-sigma standard deviations of the global parameters from the Gauss-Newton covariance
-    ``sigma^2 (J^T J)^-1`` at the solution, with ``sigma^2 = |r|^2 / (m - n)``."""
+    ``sigma^2 (J^T J)^-1`` at the solution, with ``sigma^2`` the robust residual variance
+    (``1.4826 MAD``, at least ``|r|^2 / (m - n)`` of the inliers), times ``inflation`` for the
+    correlation of neighbouring edge points (:func:`correlation_inflation`)."""
     J = np.asarray(res.jac)
     JtJ = J.T @ J
-    dof = max(1, n_res - pk.size)
-    sigma2 = float(r @ r) / dof
+    s_rob = robust_sigma(r)
+    inl = np.abs(r) <= 3 * s_rob if s_rob > 0 else np.ones(len(r), bool)
+    sigma2 = max(float(r[inl] @ r[inl]) / max(1, inl.sum() - pk.size), s_rob**2) * inflation**2
     try:
         cov = np.linalg.pinv(JtJ) * sigma2
     except np.linalg.LinAlgError:  # pragma: no cover
         return {}
-    names = pk.intr_names + pk.dist_names
+    names = pk.intr_names + pk.dist_names + pk.extra_names
     return {n: float(np.sqrt(max(cov[i, i], 0.0))) for i, n in enumerate(names)}
+
+
+# A view is only called an outlier above this RMS (px), whatever the median: sharp, well-lit
+# views of a printed target reach 0.01-0.03 px, and a view a few hundredths of a pixel worse than
+# them is not wrong.
+OUTLIER_FLOOR_PX = 0.06
 
 
 def refine_dropping_outliers(
@@ -386,7 +547,7 @@ def refine_dropping_outliers(
 ) -> RefineResult:
     """:func:`refine_planar` on the views ``used`` (indices into ``poses``, ``reports`` and the
     input), dropping the worst view while its RMS exceeds ``outlier_factor`` times the median
-    (and 0.3 px) and more than ``min_views`` remain. A dropped view's report says why and its
+    (and ``OUTLIER_FLOOR_PX``) and more than ``min_views`` remain. A dropped view's report says why and its
     pose becomes None; ``used`` keeps the views of the returned result, in its order."""
     while True:
         res = refine_planar(
@@ -394,7 +555,7 @@ def refine_dropping_outliers(
         )
         med = float(np.median(res.view_rms_px))
         worst = int(np.argmax(res.view_rms_px))
-        if res.view_rms_px[worst] <= max(outlier_factor * med, 0.3) or len(used) <= min_views:
+        if res.view_rms_px[worst] <= max(outlier_factor * med, OUTLIER_FLOOR_PX) or len(used) <= min_views:
             return res
         i = used.pop(worst)
         reports[i].used = False

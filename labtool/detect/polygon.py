@@ -36,7 +36,14 @@ class PolygonDetectorConfig:
         errors (else the side is fitted as a straight line).
     side_model: ``"radial"`` (default): the vertices come from one radial distortion shared by all
         sides (see :func:`_radial_vertices`); ``"per-side"``: from each side's own curve.
-    min_contrast: grey levels between ink and paper.
+    min_contrast: the least difference between ink and paper in the whole image, in grey
+        levels of the 0-255 scale every input is brought to (:func:`to_grey`).
+    profile_contrast: an edge profile is used when its ink-paper step is at least this fraction
+        of the image's range (1st to 99th percentile): relative, so dim, bright, 12-bit and
+        float images behave alike.
+    linearise: estimate the camera's response from the symmetry of the pattern's edges
+        (:func:`labtool.detect.subpixel.estimate_response_gamma`) and locate the edges in
+        linear light, where a symmetric blur leaves the mid-level on the edge.
     """
 
     n_sides: int = 12
@@ -47,7 +54,9 @@ class PolygonDetectorConfig:
     curved_sides: bool = True
     curvature_significance: float = 3.0
     side_model: str = "radial"
-    min_contrast: float = 25.0
+    min_contrast: float = 8.0
+    profile_contrast: float = 0.25
+    linearise: bool = True
 
 
 @dataclass
@@ -59,6 +68,10 @@ class PolygonDetection:
     edge_points: per side k (from vertex k to k+1) the sub-pixel edge points (M_k, 2) px.
     side_rms_px: (n,) RMS distance of each side's edge points to its fitted curve.
     side_curvature: (n,) the quadratic coefficient of each side (px^-1).
+    edge_sigma: per side, each edge point's blur width (M_k,) px (see
+        :func:`labtool.detect.subpixel.edge_crossings`).
+    response_gamma: the exponent that linearised the image before the edges were located
+        (1.0: linear or not estimated).
     """
 
     ok: bool
@@ -67,21 +80,35 @@ class PolygonDetection:
     edge_points: list[np.ndarray] = field(default_factory=list)
     side_rms_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
     side_curvature: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    edge_sigma: list[np.ndarray] = field(default_factory=list)
+    response_gamma: float = 1.0
 
     def __bool__(self) -> bool:
         return self.ok
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:
-    """Greyscale float64 (H, W) from a grey or RGB/BGR image (any integer or float dtype)."""
+    """Greyscale float64 (H, W) on a 0-255 scale from a grey or RGB/BGR image of any dtype.
+
+    8-bit data as is; wider integers by the bit depth their largest value needs (12-bit data in
+    ``uint16`` scales by 255/4095, full 16-bit by 255/65535); floats in [0, 1] by 255, other floats
+    as they are. Colour channels are averaged (the patterns are black on white).
+    """
     img = np.asarray(image)
     if img.ndim == 3:
-        img = img[..., :3].mean(axis=2)
+        img = img[..., :3].mean(axis=2, dtype=np.float64)
     if img.ndim != 2 or img.size == 0:
         raise ImageReadError(f"expected a greyscale or colour image, got an array of shape {np.shape(image)}")
+    dtype = np.asarray(image).dtype
     g = img.astype(np.float64)
-    if np.issubdtype(np.asarray(image).dtype, np.integer) and np.asarray(image).dtype.itemsize > 1:
-        g *= 255.0 / np.iinfo(np.asarray(image).dtype).max
+    if not np.all(np.isfinite(g)):
+        raise ImageReadError("the image holds NaN or infinite values")
+    if np.issubdtype(dtype, np.integer) and dtype.itemsize > 1:
+        top = float(g.max())
+        bits = max(8, int(np.ceil(np.log2(top + 1)))) if top > 0 else 8
+        g *= 255.0 / (2.0**bits - 1)
+    elif np.issubdtype(dtype, np.floating) and g.max() <= 1.0 + 1e-6:
+        g *= 255.0
     return g
 
 
@@ -163,7 +190,7 @@ def detect_polygon(
             small_reason or occluded_reason or cut_reason or f"no {config.n_sides}-sided dark polygon found"
         )
         return PolygonDetection(False, reason)
-    return refine_polygon(grey, best[1], config)
+    return refine_polygon(grey, best[1], config, contrast=hi - lo)
 
 
 def _on_paper(grey: np.ndarray, contour: np.ndarray, lo: float, hi: float) -> bool:
@@ -245,25 +272,41 @@ def _orient_like_target(poly: np.ndarray) -> np.ndarray:
 
 
 def refine_polygon(
-    grey: np.ndarray, corners: np.ndarray, config: PolygonDetectorConfig = PolygonDetectorConfig()
+    grey: np.ndarray,
+    corners: np.ndarray,
+    config: PolygonDetectorConfig = PolygonDetectorConfig(),
+    contrast: float | None = None,
 ) -> PolygonDetection:
-    """Sub-pixel vertices from approximate ``corners`` (n, 2) of a dark polygon in ``grey``."""
+    """Sub-pixel vertices from approximate ``corners`` (n, 2) of a dark polygon in ``grey``;
+    ``contrast``: the image's ink-paper range (grey levels; default from its percentiles)."""
+    if contrast is None:
+        lo, hi = np.percentile(grey, [1, 99])
+        contrast = float(hi - lo)
+    min_contrast = config.profile_contrast * contrast
     V = _orient_like_target(np.asarray(corners, float))
     n = len(V)
     min_side = np.linalg.norm(np.roll(V, -1, axis=0) - V, axis=1).min()
     curves: list[_SideCurve] = []
     edge_points: list[np.ndarray] = []
-    for _ in range(2):  # second pass restarts from the refined vertices
-        curves, edge_points = [], []
+    edge_sigma: list[np.ndarray] = []
+    gamma = 1.0
+    for pass_ in range(2):  # second pass restarts from the refined vertices
+        if pass_ == 1 and config.linearise:
+            gamma = _response_gamma(grey, V, edge_points)
+            if gamma != 1.0:
+                grey = 255.0 * (np.clip(grey, 0.0, None) / 255.0) ** gamma
+                min_contrast = config.profile_contrast * float(np.ptp(np.percentile(grey, [1, 99])))
+        curves, edge_points, edge_sigma = [], [], []
         for k in range(n):
             p, q = V[k], V[(k + 1) % n]
-            fit = _fit_side(grey, p, q, config)
+            fit = _fit_side(grey, p, q, config, min_contrast)
             if fit is None:
                 return PolygonDetection(
                     False, f"side {k} has no clean edge: the pattern is occluded or blurred"
                 )
             curves.append(fit[0])
             edge_points.append(fit[1])
+            edge_sigma.append(fit[2])
         newV = np.array([_intersect_curves(curves[k - 1], curves[k], V[k]) for k in range(n)])
         if not np.all(np.isfinite(newV)) or np.max(np.linalg.norm(newV - V, axis=1)) > 0.25 * min_side:
             return PolygonDetection(
@@ -281,7 +324,21 @@ def refine_polygon(
         return PolygonDetection(
             False, f"side {k} is not straight (edge RMS {rms[k]:.2f} px): occluded or creased"
         )
-    return PolygonDetection(True, "", V, edge_points, rms, curvature)
+    return PolygonDetection(True, "", V, edge_points, rms, curvature, edge_sigma, gamma)
+
+
+def _response_gamma(grey: np.ndarray, V: np.ndarray, edge_points: list[np.ndarray]) -> float:
+    """The response exponent from the sides' edge points (outward normals, ink to paper)."""
+    from .subpixel import estimate_response_gamma
+
+    n = len(V)
+    P, N = [], []
+    for k, pts in enumerate(edge_points):
+        d = V[(k + 1) % n] - V[k]
+        d = d / np.linalg.norm(d)
+        P.append(pts)
+        N.append(np.broadcast_to(np.array([-d[1], d[0]]), pts.shape))
+    return estimate_response_gamma(grey, np.concatenate(P), np.concatenate(N))
 
 
 def _radial_vertices(edge_points: list[np.ndarray], shape: tuple[int, ...], V0: np.ndarray):
@@ -363,7 +420,7 @@ class _SideCurve:
         return self.nrm - (self.b + 2 * self.c * s) * self.d
 
 
-def _fit_side(grey, p, q, config) -> tuple[_SideCurve, np.ndarray] | None:
+def _fit_side(grey, p, q, config, min_contrast: float) -> tuple[_SideCurve, np.ndarray, np.ndarray] | None:
     L = np.linalg.norm(q - p)
     d = (q - p) / L
     # outward normal: with negative naive signed area the interior lies to the right of d
@@ -375,11 +432,13 @@ def _fit_side(grey, p, q, config) -> tuple[_SideCurve, np.ndarray] | None:
         return None
     s = np.arange(c0, L - c1, config.sample_step_px)
     pts = p + s[:, None] * d
-    off, ok = edge_crossings(
-        grey, pts, np.broadcast_to(nrm, pts.shape), half_width=6.0, min_contrast=config.min_contrast
+    off, ok, sig = edge_crossings(
+        grey, pts, np.broadcast_to(nrm, pts.shape), half_width=6.0, min_contrast=min_contrast,
+        return_sigma=True,
     )
     if ok.sum() < 6:
         return None
+    sig = sig[ok]
     e = off[ok]
     s = s[ok]
     edge = pts[ok] + e[:, None] * nrm
@@ -409,7 +468,7 @@ def _fit_side(grey, p, q, config) -> tuple[_SideCurve, np.ndarray] | None:
     if deg == 1:
         coef = np.r_[0.0, coef]
     curve = _SideCurve(p, d, nrm, a=coef[2], b=coef[1], c=coef[0], rms=float(np.sqrt(np.mean(r**2))))
-    return curve, edge[keep]
+    return curve, edge[keep], sig[keep]
 
 
 def _intersect_curves(c1: _SideCurve, c2: _SideCurve, guess: np.ndarray) -> np.ndarray:

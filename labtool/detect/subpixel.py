@@ -42,7 +42,8 @@ def edge_crossings(
     step: float = 0.25,
     min_contrast: float = 20.0,
     regression_half_width: float = 0.75,
-) -> tuple[np.ndarray, np.ndarray]:
+    return_sigma: bool = False,
+) -> tuple[np.ndarray, ...]:
     """Locate a dark-to-bright edge along the profile through each of ``points`` (N, 2).
 
     Each profile runs along ``normals`` (N, 2) (unit, pointing from dark to bright) over
@@ -53,6 +54,9 @@ def edge_crossings(
 
     Returns ``(offsets (N,), ok (N,) bool)``: the signed distance along the normal from each
     point to the edge, and whether the profile had enough contrast and a single clean crossing.
+    With ``return_sigma`` also each profile's blur width ``sigma`` (N,) px: the standard deviation
+    of the Gaussian blur whose slope at the crossing matches the profile's (for any blur, a
+    width proportional to the edge's). ``min_contrast`` is in the image's grey units.
     """
     ts = np.arange(-half_width, half_width + 1e-9, step)
     P = points[:, None, :] + ts[None, :, None] * normals[:, None, :]
@@ -88,5 +92,104 @@ def edge_crossings(
         offsets = tm[:, 0] + (mid - pm[:, 0]) / slope
     offsets = np.where(np.abs(offsets - t0) < step * 2, offsets, t0)
     ok = (contrast > min_contrast) & (n_cross == 1) & np.isfinite(offsets) & np.all(np.isfinite(prof), axis=1)
+    if return_sigma:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sigma = contrast / (np.sqrt(2 * np.pi) * np.abs(slope))
+        return offsets, ok, sigma
     return offsets, ok
 
+
+
+def _crossing(prof: np.ndarray, ts: np.ndarray, level: np.ndarray) -> np.ndarray:
+    """Per row of ``prof`` (N, T), the first upward crossing of ``level`` (N,) nearest the
+    profile's centre, interpolated linearly (NaN where there is none)."""
+    above = prof > level[:, None]
+    cross = (~above[:, :-1]) & above[:, 1:]
+    centre = len(ts) // 2
+    dist = np.where(cross, np.abs(np.arange(len(ts) - 1) - centre + 0.5), np.inf)
+    idx = dist.argmin(axis=1)
+    rows = np.arange(len(prof))
+    p0, p1 = prof[rows, idx], prof[rows, idx + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = ts[idx] + (level - p0) / (p1 - p0) * (ts[1] - ts[0])
+    return np.where(np.isfinite(dist[rows, idx]), t, np.nan)
+
+
+def profile_asymmetry(prof: np.ndarray, ts: np.ndarray, quantile: float = 0.25) -> np.ndarray:
+    """How far each profile (N, T) is from odd symmetry about its mid-level crossing (px):
+    ``t(q) + t(1 - q) - 2 t(1/2)`` for the crossings ``t`` of the normalised levels ``q`` and
+    ``1 - q``. Zero for any edge blurred by a symmetric point-spread function and recorded with a
+    linear response; a compressive response (gamma, sRGB) makes it positive along dark-to-bright
+    profiles."""
+    q = max(2, prof.shape[1] // 5)
+    dark = prof[:, :q].mean(axis=1)
+    bright = prof[:, -q:].mean(axis=1)
+    c = bright - dark
+    t_lo = _crossing(prof, ts, dark + quantile * c)
+    t_mid = _crossing(prof, ts, dark + 0.5 * c)
+    t_hi = _crossing(prof, ts, dark + (1 - quantile) * c)
+    return t_lo + t_hi - 2 * t_mid
+
+
+def estimate_response_gamma(
+    image: np.ndarray,
+    points: np.ndarray,
+    normals: np.ndarray,
+    half_width: float = 6.0,
+    step: float = 0.25,
+    bounds: tuple[float, float] = (0.6, 3.2),
+) -> float:
+    """The exponent ``gamma`` that makes the edges of ``image`` symmetric again.
+
+    ``image`` is on a 0-255 scale with black at 0 (:func:`labtool.detect.polygon.to_grey`); its
+    linearised version is ``255 (image / 255) ** gamma``. ``points`` (N, 2) px lie on dark-to-bright
+    edges with unit ``normals`` (N, 2) from dark to bright. A blurred straight edge is odd-symmetric
+    about its position in linear light whatever the (symmetric) blur; a camera's compressive
+    response (sRGB, gamma 1.8-2.4, most JPEGs) bends it, and its mid-level crossing then lies
+    off the edge by a fraction of the blur width. ``gamma`` is the root of the mean asymmetry
+    (:func:`profile_asymmetry`) of the linearised profiles, found by bisection: no fit of a
+    profile model, so no assumption on the blur's shape. Returns 1.0 when the edges are too sharp
+    for the response to matter (the image's own asymmetry is within 3 standard errors of zero, or
+    it does not fall through zero over ``bounds``) or there are fewer than 20 usable profiles.
+    """
+    ts = np.arange(-half_width, half_width + 1e-9, step)
+    P = points[:, None, :] + ts[None, :, None] * normals[:, None, :]
+    prof = sample_bilinear(image, P[..., 0], P[..., 1])
+    good = np.all(np.isfinite(prof), axis=1)
+    prof = np.clip(prof[good], 0.0, None) / 255.0
+    if len(prof) < 20:
+        return 1.0
+
+    def mean_asym(gamma: float) -> float:
+        a = profile_asymmetry(prof**gamma, ts)
+        a = a[np.isfinite(a)]
+        if len(a) < 20:
+            return float("nan")
+        med = np.median(a)
+        mad = 1.4826 * np.median(np.abs(a - med)) + 1e-6
+        return float(np.mean(a[np.abs(a - med) < 4 * mad]))
+
+    # Leave a linear camera alone: estimate only when the edges' asymmetry in the image as it
+    # is exceeds 3 standard errors (neighbouring profiles share pixels: a third of them count).
+    a1 = profile_asymmetry(prof, ts)
+    a1 = a1[np.isfinite(a1)]
+    if len(a1) < 20 or abs(np.mean(a1)) < 3 * np.std(a1) / np.sqrt(len(a1) / 3):
+        return 1.0
+    # The asymmetry falls through zero at the response's exponent; far beyond it, where the
+    # ink's level is crushed to black, it can rise again, so take the first falling zero on a grid.
+    grid = np.arange(bounds[0], bounds[1] + 1e-9, 0.1)
+    vals = np.array([mean_asym(g) for g in grid])
+    falls = np.flatnonzero((vals[:-1] > 0) & (vals[1:] <= 0))
+    if len(falls) == 0:
+        return 1.0
+    lo, hi = float(grid[falls[0]]), float(grid[falls[0] + 1])
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        a_mid = mean_asym(mid)
+        if not np.isfinite(a_mid):
+            return 1.0
+        if a_mid > 0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
