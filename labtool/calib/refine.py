@@ -38,6 +38,9 @@ class RefineOptions:
     """What the refinement estimates and how.
 
     fix_skew: keep the skew at 0.
+    dist_model: the lens model for the calibration functions (``labtool.calib.model_selection``):
+        ``"auto"`` (chosen by held-out views) or one of ``k1``, ``k1k2``, ``k1k2p1p2``,
+        ``k1k2k3p1p2``; :func:`refine_planar` itself uses the three fields below.
     radial_terms: how many of k1, k2 to estimate (1: k2 held at its initial value; circle targets
         carry little information on the distortion beyond k1).
     k3: also estimate the sixth-order radial term (else held at its initial value).
@@ -64,6 +67,7 @@ class RefineOptions:
     """
 
     fix_skew: bool = True
+    dist_model: str = "auto"
     radial_terms: int = 2
     k3: bool = False
     tangential: bool = True
@@ -138,6 +142,15 @@ class RefineResult:
     f_scale_px: float = float("nan")
     std_inflation: float = 1.0
 
+    def edge_summary(self) -> dict:
+        """What was estimated about the edges, for reports (see ``CalibrationResult.edges``)."""
+        return {
+            "kappa": [float(k) for k in np.unique(np.round(self.kappa, 6))],
+            "ink_mm": float(self.ink_mm),
+            "loss_scale_px": float(self.f_scale_px),
+            "std_inflation": float(self.std_inflation),
+        }
+
 
 def pose_from_homography(K: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pose ``(R, t)`` of a plane ``Z = 0`` from its homography ``H_img_target`` and ``K``.
@@ -158,19 +171,30 @@ class _Packing:
     """Parameter vector layout: intrinsics, distortion, [ink offset mm], [global kappa], then per
     view (rvec, t[, kappa])."""
 
-    def __init__(self, options: RefineOptions, n_views: int, *, ink: bool = False):
-        self.intr_names = ["fx", "fy", "cx", "cy"] + ([] if options.fix_skew else ["skew"])
-        radial = ["k1", "k2"][: options.radial_terms]
-        self.dist_names = (
-            radial + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
-        )
+    def __init__(
+        self,
+        options: RefineOptions,
+        n_views: int,
+        *,
+        ink: bool = False,
+        hold: tuple[float, float] | None = None,
+    ):
         if options.edge_offset not in ("global", "per-view", "none"):
             raise ValueError(f"edge_offset must be global, per-view or none, not {options.edge_offset!r}")
-        kappa = ["kappa"] if options.edge_offset == "global" else []
-        self.extra_names = (["ink_mm"] if ink else []) + kappa
+        self.hold = hold  # (kappa, ink_mm) held with the camera: only the poses are free
+        if hold is not None:
+            self.intr_names, self.dist_names, self.extra_names = [], [], []
+        else:
+            self.intr_names = ["fx", "fy", "cx", "cy"] + ([] if options.fix_skew else ["skew"])
+            radial = ["k1", "k2"][: options.radial_terms]
+            self.dist_names = (
+                radial + (["p1", "p2"] if options.tangential else []) + (["k3"] if options.k3 else [])
+            )
+            kappa = ["kappa"] if options.edge_offset == "global" else []
+            self.extra_names = (["ink_mm"] if ink else []) + kappa
         self.n_global = len(self.intr_names) + len(self.dist_names) + len(self.extra_names)
         self.n_views = n_views
-        self.per_view = 7 if options.edge_offset == "per-view" else 6
+        self.per_view = 7 if options.edge_offset == "per-view" and hold is None else 6
         self.size = self.n_global + self.per_view * n_views
 
     def pack(
@@ -182,6 +206,8 @@ class _Packing:
     ) -> np.ndarray:
         K, d = cam.K, cam.dist
         intr = [K[0, 0], K[1, 1], K[0, 2], K[1, 2]] + ([] if "skew" not in self.intr_names else [K[0, 1]])
+        if self.hold is not None:
+            intr = []
         dmap = dict(zip(["k1", "k2", "p1", "p2", "k3"], d, strict=True))
         extra = {"ink_mm": ink_mm, "kappa": 0.0 if kappa is None else float(np.mean(kappa))}
         x = [*intr, *[dmap[n] for n in self.dist_names], *[extra[n] for n in self.extra_names]]
@@ -193,6 +219,8 @@ class _Packing:
         return np.asarray(x, float)
 
     def _extra(self, x: np.ndarray, name: str) -> float:
+        if self.hold is not None:
+            return float(self.hold[0] if name == "kappa" else self.hold[1])
         if name not in self.extra_names:
             return 0.0
         return float(x[self.n_global - len(self.extra_names) + self.extra_names.index(name)])
@@ -209,6 +237,10 @@ class _Packing:
     def unpack(
         self, x: np.ndarray, base: CameraModel
     ) -> tuple[CameraModel, list[tuple[np.ndarray, np.ndarray]]]:
+        if self.hold is not None:
+            return base, [
+                (g.R_from_rvec(x[6 * v : 6 * v + 3]), x[6 * v + 3 : 6 * v + 6]) for v in range(self.n_views)
+            ]
         ni = len(self.intr_names)
         fx, fy, cx, cy = x[:4]
         skew = x[4] if ni == 5 else 0.0
@@ -279,10 +311,14 @@ def refine_planar(
     observations: list[TargetObservation],
     options: RefineOptions = RefineOptions(),
     progress: Callable[[int, float], None] | None = None,
+    *,
+    hold_camera: tuple[float, float] | None = None,
 ) -> RefineResult:
     """Refine ``camera`` and ``poses`` (one per observation) on all observations; see module doc.
 
     ``progress(iteration, rms_px)`` is called after every trust-region iteration.
+    ``hold_camera = (kappa, ink_mm)`` holds the camera, the edge shift and the ink offset and
+    fits the poses only (how held-out views are scored).
     Raises :class:`ConvergenceError` if the solution leaves the physical range (focal length
     non-positive, target behind the camera).
     """
@@ -290,7 +326,7 @@ def refine_planar(
         raise DegenerateInputError(f"{len(poses)} poses for {len(observations)} views")
     circles = [(np.asarray(c, float), float(r)) for c, r in target.circles]
     dark_in = list(target.circles_dark_inside) or [True] * len(circles)
-    pk = _Packing(options, len(observations), ink=options.ink_offset and bool(circles))
+    pk = _Packing(options, len(observations), ink=options.ink_offset and bool(circles), hold=hold_camera)
     x = pk.pack(camera, poses)
     history: list[float] = []
     sides = [(target.points[i], target.points[j]) for i, j in target.sides]
