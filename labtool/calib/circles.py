@@ -165,12 +165,15 @@ def linear_intersecting_calibration(
     square_pixels: bool = False,
     solver: str = "pencil",
     pair: tuple[int, int] = (0, 1),
+    diagnostics: list | None = None,
 ) -> tuple[np.ndarray, list[ViewReport], list[np.ndarray | None]]:
     """The linear solution: K (3, 3) from the circular points of all views (3.3.2 + 3.2.5).
 
     ``pair`` picks the two circles (indices into each view's ``edge_points``) to intersect.
     Returns ``(K, reports, vanishing_lines)``, the lines in pixels (None for unused views).
-    Raises :class:`DegenerateInputError` with advice when too few views are usable.
+    Raises :class:`DegenerateInputError` with advice when too few views are usable or they do not
+    determine K (:func:`solve_K`). ``diagnostics``: if a list, the
+    :class:`labtool.calib.degeneracy.Determinacy` is appended.
     """
     T = image_normaliser(image_size)
     diag = float(np.hypot(*image_size))
@@ -194,17 +197,43 @@ def linear_intersecting_calibration(
         reports.append(ViewReport(view.name, True))
         lp = T.T @ cp.vanishing_line
         lines.append(lp / np.linalg.norm(lp))
-    K = solve_K(rows, T, zero_skew=zero_skew, square_pixels=square_pixels)
+    used = [i for i, r in enumerate(reports) if r.used]
+    K = solve_K(
+        rows,
+        T,
+        zero_skew=zero_skew,
+        square_pixels=square_pixels,
+        image_size=image_size,
+        lines_px=[lines[i] for i in used],
+        points=[np.vstack([views[i].edge_points[j] for j in pair]) for i in used],
+        diagnostics=diagnostics,
+    )
     return K, reports, lines
 
 
 def solve_K(
-    rows: list[np.ndarray], T: np.ndarray, *, zero_skew: bool, square_pixels: bool, per_view: bool = True
+    rows: list[np.ndarray],
+    T: np.ndarray,
+    *,
+    zero_skew: bool,
+    square_pixels: bool,
+    per_view: bool = True,
+    image_size: tuple[int, int] | None = None,
+    lines_px: Sequence[np.ndarray] | None = None,
+    points: Sequence[np.ndarray] | None = None,
+    diagnostics: list | None = None,
 ) -> np.ndarray:
     """K (pixels) from per-view IAC rows in the coordinates of ``T`` (see :func:`image_normaliser`).
 
-    Raises :class:`DegenerateInputError` naming the shortfall if too few views are usable.
+    With ``per_view`` (``rows`` holds one array per view) the views are checked by
+    :func:`labtool.calib.degeneracy.checked_linear_solution` (``lines_px``, ``points``: per view,
+    its vanishing line and features in pixels, for the pose diversity; ``image_size``: default
+    from ``T``), whose :class:`~labtool.calib.degeneracy.Determinacy` is appended to
+    ``diagnostics`` if that is a list. Raises :class:`DegenerateInputError` with advice naming the
+    shortfall if too few views are usable or the views do not determine K.
     """
+    from .degeneracy import checked_linear_solution
+
     need = min_views(zero_skew=zero_skew, square_pixels=square_pixels)
     if per_view and len(rows) < need:
         raise DegenerateInputError(
@@ -212,11 +241,31 @@ def solve_K(
             + ("" if zero_skew or square_pixels else " with skew free (5 intrinsic parameters)"),
             advice="capture more views of the whole pattern, tilted 20-60 degrees about different axes",
         )
-    sol = g.solve_iac(np.vstack(rows), zero_skew=zero_skew or square_pixels, square_pixels=square_pixels)
-    K = np.linalg.inv(T) @ g.K_from_iac(sol.Theta)
-    K = K / K[2, 2]
-    if zero_skew or square_pixels:
-        K[0, 1] = 0.0
+
+    def solve() -> np.ndarray:
+        sol = g.solve_iac(np.vstack(rows), zero_skew=zero_skew or square_pixels, square_pixels=square_pixels)
+        K = np.linalg.inv(T) @ g.K_from_iac(sol.Theta)
+        K = K / K[2, 2]
+        if zero_skew or square_pixels:
+            K[0, 1] = 0.0
+        return K
+
+    if not per_view:
+        return solve()
+    if image_size is None:  # T = [[s, 0, -s (w - 1) / 2], [0, s, -s (h - 1) / 2], [0, 0, 1]]
+        image_size = (round(1 - 2 * T[0, 2] / T[0, 0]), round(1 - 2 * T[1, 2] / T[1, 1]))
+    K, det = checked_linear_solution(
+        rows,
+        solve,
+        need_views=need,
+        image_size=image_size,
+        zero_skew=zero_skew or square_pixels,
+        square_pixels=square_pixels,
+        lines_px=lines_px,
+        points=points,
+    )
+    if diagnostics is not None:
+        diagnostics.append(det)
     return K
 
 
@@ -234,6 +283,7 @@ def refine_circle_views(
     outlier_factor: float = 4.0,
     max_points: int = 240,
     progress: Callable[[int, float], None] | None = None,
+    determinacy=None,
 ) -> CalibrationResult:
     """Poses from the linear K, then the ML refinement on the circles' edge points.
 
@@ -242,7 +292,12 @@ def refine_circle_views(
     so more only cost time). Views whose RMS exceeds
     ``outlier_factor`` times the median (and 0.3 px) are dropped with a reason and the refinement
     is repeated, as for the dodecagon. ``refine=False`` returns the linear solution only.
+    ``determinacy``: the linear solution's :class:`labtool.calib.degeneracy.Determinacy`, kept in
+    the result (its warnings and numbers).
     """
+    extra = {}
+    if determinacy is not None:
+        extra = {"warnings": list(determinacy.warnings), "determinacy": determinacy.to_dict()}
     target = PlanarTarget(points=np.zeros((0, 2)), sides=(), circles=tuple(circles))
     used = [i for i, r in enumerate(reports) if r.used]
     poses: list = [None] * len(views)
@@ -254,7 +309,7 @@ def refine_circle_views(
     cam0 = CameraModel(K_lin, np.zeros(5), image_size)
     if not refine:
         return CalibrationResult(
-            cam0, K_lin, float("nan"), {}, reports, poses, [], [None] * len(views), method
+            cam0, K_lin, float("nan"), {}, reports, poses, [], [None] * len(views), method, **extra
         )
     need = min_views(zero_skew=options.fix_skew, square_pixels=False)
     thin = {i: [_subsample(p, max_points) for p in views[i].edge_points] for i in used}
@@ -276,7 +331,7 @@ def refine_circle_views(
         reports[i].rms_px = float(res.view_rms_px[k])
         residuals[i] = res.residuals[k]
     return CalibrationResult(
-        res.camera, K_lin, res.rms_px, res.std, reports, poses, res.rms_history, residuals, method
+        res.camera, K_lin, res.rms_px, res.std, reports, poses, res.rms_history, residuals, method, **extra
     )
 
 
@@ -311,8 +366,9 @@ def calibrate_intersecting_circles(
     ``circles`` (mm) is the printed geometry (only the poses' scale and the refinement use it).
     Raises :class:`DegenerateInputError` (with advice) when the views do not determine K.
     """
+    diag: list = []
     K_lin, reports, lines = linear_intersecting_calibration(
-        views, image_size, zero_skew=options.fix_skew, solver=solver
+        views, image_size, zero_skew=options.fix_skew, solver=solver, diagnostics=diag
     )
     return refine_circle_views(
         views,
@@ -325,6 +381,7 @@ def calibrate_intersecting_circles(
         options=options,
         refine=refine,
         progress=progress,
+        determinacy=diag[0],
     )
 
 
@@ -416,8 +473,14 @@ def calibrate_intersecting_images(
     ]
 
     def solve(views, size, prog):
+        diag: list = []
         K_lin, reports, lines = linear_intersecting_calibration(
-            views, size, zero_skew=options.fix_skew, solver=solver, pair=(outer[0], outer[1])
+            views,
+            size,
+            zero_skew=options.fix_skew,
+            solver=solver,
+            pair=(outer[0], outer[1]),
+            diagnostics=diag,
         )
         return refine_circle_views(
             views,
@@ -430,6 +493,7 @@ def calibrate_intersecting_images(
             options=options,
             refine=refine,
             progress=prog,
+            determinacy=diag[0],
         )
 
     return calibrate_circle_images(

@@ -86,12 +86,15 @@ def linear_concentric_calibration(
     zero_skew: bool = True,
     square_pixels: bool = False,
     rows: str = "orthogonality",
+    diagnostics: list | None = None,
 ) -> tuple[np.ndarray, list[ViewReport], list[np.ndarray | None], list[np.ndarray | None]]:
     """The book's linear solution (3.4.3): K (3, 3) from all views' concentric circles.
 
     Returns ``(K, reports, vanishing_lines, centres)`` in pixels (None for an unused view).
     Raises :class:`DegenerateInputError` with advice when too few views are usable (one view
-    gives two constraints: 3 views for 5 parameters, 2 with zero skew).
+    gives two constraints: 3 views for 5 parameters, 2 with zero skew) or they do not determine K
+    (:func:`labtool.calib.circles.solve_K`). ``diagnostics``: if a list, the
+    :class:`labtool.calib.degeneracy.Determinacy` is appended.
     """
     T = image_normaliser(image_size)
     diag = float(np.hypot(*image_size))
@@ -117,7 +120,17 @@ def linear_concentric_calibration(
         lp = T.T @ l
         lines.append(lp / np.linalg.norm(lp))
         centres.append(g.apply_homography(np.linalg.inv(T), sol.centre[None])[0])
-    K = solve_K(all_rows, T, zero_skew=zero_skew, square_pixels=square_pixels)
+    used = [i for i, r in enumerate(reports) if r.used]
+    K = solve_K(
+        all_rows,
+        T,
+        zero_skew=zero_skew,
+        square_pixels=square_pixels,
+        image_size=image_size,
+        lines_px=[lines[i] for i in used],
+        points=[np.vstack(views[i].edge_points) for i in used],
+        diagnostics=diagnostics,
+    )
     return K, reports, lines, centres
 
 
@@ -143,8 +156,9 @@ def calibrate_concentric(
     ``circles`` (mm) must match each view's ``edge_points`` (inner first). Raises
     :class:`DegenerateInputError` (with advice) when the views do not determine K.
     """
+    diag: list = []
     K_lin, reports, lines, _ = linear_concentric_calibration(
-        views, image_size, zero_skew=options.fix_skew, rows=rows
+        views, image_size, zero_skew=options.fix_skew, rows=rows, diagnostics=diag
     )
     return refine_circle_views(
         views,
@@ -157,6 +171,7 @@ def calibrate_concentric(
         options=options,
         refine=refine,
         progress=progress,
+        determinacy=diag[0],
     )
 
 

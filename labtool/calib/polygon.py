@@ -12,7 +12,7 @@ Conventions: pixels with centres at integer coordinates; poses ``x_cam = R X + t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -79,16 +79,21 @@ def linear_polygon_calibration(
     *,
     zero_skew: bool = True,
     square_pixels: bool = False,
+    diagnostics: list | None = None,
 ) -> tuple[np.ndarray, list[ViewReport]]:
     """The book's linear solution (3.2.5): K (3, 3) from the circular points of all views.
 
     Returns ``(K, reports)``; a view is left out, with its reason, if its circular points cannot
     be computed or it is near fronto-parallel. Raises :class:`DegenerateInputError` with advice
-    if too few usable views remain or the IAC is not positive definite.
+    if too few usable views remain, the views do not determine K (parallel planes, one tilt axis,
+    a near-singular system: :mod:`labtool.calib.degeneracy`) or the IAC is not positive definite.
+    ``diagnostics``: if a list, the :class:`labtool.calib.degeneracy.Determinacy` is appended.
     """
+    from .degeneracy import checked_linear_solution
+
     T = image_normaliser(image_size)
     diag = float(np.hypot(*image_size))
-    rows, reports = [], []
+    rows, reports, lines, points = [], [], [], []
     for view in views:
         Vn = g.apply_homography(T, np.asarray(view.vertices, float))
         try:
@@ -105,19 +110,29 @@ def linear_polygon_calibration(
             continue
         rows.append(g.circular_point_rows(cp.m_J))
         reports.append(ViewReport(view.name, True))
-    n_used = len(rows)
-    need = min_views(zero_skew=zero_skew, square_pixels=square_pixels)
-    if n_used < need:
-        raise DegenerateInputError(
-            f"{n_used} usable view{'s' if n_used != 1 else ''}, need at least {need}",
-            advice="capture more views of the whole pattern, tilted 20-60 degrees about different axes",
-        )
-    sol = g.solve_iac(np.vstack(rows), zero_skew=zero_skew or square_pixels, square_pixels=square_pixels)
-    Kn = g.K_from_iac(sol.Theta)
-    K = np.linalg.inv(T) @ Kn
-    K = K / K[2, 2]
-    if zero_skew or square_pixels:
-        K[0, 1] = 0.0
+        lines.append(T.T @ cp.vanishing_line)
+        points.append(np.asarray(view.vertices, float))
+
+    def solve() -> np.ndarray:
+        sol = g.solve_iac(np.vstack(rows), zero_skew=zero_skew or square_pixels, square_pixels=square_pixels)
+        K = np.linalg.inv(T) @ g.K_from_iac(sol.Theta)
+        K = K / K[2, 2]
+        if zero_skew or square_pixels:
+            K[0, 1] = 0.0
+        return K
+
+    K, det = checked_linear_solution(
+        rows,
+        solve,
+        need_views=min_views(zero_skew=zero_skew, square_pixels=square_pixels),
+        image_size=image_size,
+        zero_skew=zero_skew or square_pixels,
+        square_pixels=square_pixels,
+        lines_px=lines,
+        points=points,
+    )
+    if diagnostics is not None:
+        diagnostics.append(det)
     return K, reports
 
 
@@ -138,6 +153,14 @@ class CalibrationResult:
     poses: per input view ``(R, t)`` (target to camera, mm), or None for an unused view.
     rms_history: RMS after each refinement iteration.
     residuals: per used view (vertex residuals (P, 2), edge points (M, 2), edge residuals (M,)).
+    warnings: operator-level warnings (e.g. K weakly determined by the views), one line each.
+    determinacy: :meth:`labtool.calib.degeneracy.Determinacy.to_dict` of the linear solution
+        (IAC singular values, pose diversity), or None.
+    lens_model: :meth:`labtool.calib.model_selection.ModelChoice.to_dict`: the distortion model
+        used and why (held-out RMS per candidate), or None.
+    edges: what the refinement estimated about the detected edges: ``kappa`` (edge shift per px
+        of blur, from a non-linear camera response), ``ink_mm`` (printed-edge offset), the
+        robust loss scale and the standard-deviation inflation for correlated edge points.
     """
 
     camera: CameraModel
@@ -149,6 +172,10 @@ class CalibrationResult:
     rms_history: list[float]
     residuals: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]
     method: str = "dodecagon"
+    warnings: list[str] = field(default_factory=list)
+    determinacy: dict | None = None
+    lens_model: dict | None = None
+    edges: dict | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready summary (the ``labtool calibrate --json`` schema)."""
@@ -169,6 +196,10 @@ class CalibrationResult:
                 for p in self.poses
             ],
             "rms_history": self.rms_history,
+            "warnings": list(self.warnings),
+            "determinacy": self.determinacy,
+            "lens_model": self.lens_model,
+            "edges": self.edges,
         }
 
 
@@ -207,10 +238,15 @@ def calibrate_polygon(
     Raises :class:`DegenerateInputError` (with advice) when the views do not determine K.
     """
     from ..models.camera import CameraModel
-    from .refine import RefineOptions, TargetObservation, pose_from_homography, refine_dropping_outliers
+    from .model_selection import refine_choosing_model
+    from .refine import RefineOptions, TargetObservation, pose_from_homography
 
     options = options or RefineOptions()
-    K_lin, reports = linear_polygon_calibration(views, image_size, zero_skew=options.fix_skew)
+    diag: list = []
+    K_lin, reports = linear_polygon_calibration(
+        views, image_size, zero_skew=options.fix_skew, diagnostics=diag
+    )
+    warnings, determinacy = list(diag[0].warnings), diag[0].to_dict()
     n = len(views[0].vertices) if views else 12
     target = polygon_target(n, circumradius_mm)
     used = [i for i, r in enumerate(reports) if r.used]
@@ -221,14 +257,21 @@ def calibrate_polygon(
         reports[i].tilt_deg = float(np.degrees(np.arccos(abs(poses_all[i][0][2, 2]))))
     cam0 = CameraModel(K_lin, np.zeros(5), image_size)
     if not refine:
-        return CalibrationResult(cam0, K_lin, float("nan"), {}, reports, poses_all, [], [None] * len(views))
+        return CalibrationResult(
+            cam0, K_lin, float("nan"), {}, reports, poses_all, [], [None] * len(views),
+            warnings=warnings, determinacy=determinacy,
+        )
     residuals_all: list = [None] * len(views)
 
     def observe(i: int) -> TargetObservation:
         v = views[i]
-        return TargetObservation(np.asarray(v.vertices, float), list(v.edge_points) or [np.zeros((0, 2))] * n)
+        return TargetObservation(
+            np.asarray(v.vertices, float),
+            list(v.edge_points) or [np.zeros((0, 2))] * n,
+            edge_sigma=list(v.edge_sigma),
+        )
 
-    res = refine_dropping_outliers(
+    res, choice = refine_choosing_model(
         cam0,
         poses_all,
         used,
@@ -246,5 +289,6 @@ def calibrate_polygon(
         reports[i].n_points = int(2 * len(views[i].vertices) + len(res.residuals[k][2]))
         residuals_all[i] = res.residuals[k]
     return CalibrationResult(
-        res.camera, K_lin, res.rms_px, res.std, reports, poses_all, res.rms_history, residuals_all
+        res.camera, K_lin, res.rms_px, res.std, reports, poses_all, res.rms_history, residuals_all,
+        warnings=warnings, determinacy=determinacy, lens_model=choice.to_dict(), edges=res.edge_summary(),
     )

@@ -12,9 +12,9 @@ The cost sums, in pixels,
   the foot (an angle on the circle) found by back-projection at every evaluation of the cost
   (circle-based targets, book 3.3-3.4).
 
-scipy's ``least_squares`` (trust-region reflective, exact trust-region solves) is used with a
-robust loss and a forward-difference Jacobian that exploits its block structure (each view's
-residuals depend on the shared intrinsics and on its own pose only).
+Levenberg-Marquardt (:mod:`labtool.calib.lm`) is used with a robust loss and a
+forward-difference Jacobian that exploits its block structure (each view's residuals depend on
+the shared intrinsics and on its own pose only): the normal equations are assembled per view.
 
 Conventions: ``x_cam = R X + t``; target points in the target plane ``Z = 0`` (mm); OpenCV's
 Brown-Conrady distortion ``(k1, k2, p1, p2, k3)``.
@@ -26,11 +26,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from .. import geometry as g
 from ..errors import ConvergenceError, DegenerateInputError
 from ..models.camera import CameraModel, distort_normalised, undistort_normalised
+from .lm import BlockJacobian, levenberg_marquardt
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,8 @@ class RefineOptions:
         carry little information on the distortion beyond k1).
     k3: also estimate the sixth-order radial term (else held at its initial value).
     tangential: estimate p1, p2 (else held at 0).
-    loss, f_scale_px: scipy robust loss and its scale (px); residuals beyond it are down-weighted.
+    loss, f_scale_px: robust loss (``linear``, ``huber``, ``cauchy``) and its scale (px);
+        residuals beyond it are down-weighted.
         ``f_scale_px = None`` (default) scales the loss to the measured spread of the residuals
         after the first round: ``2.5 x 1.4826 x MAD`` (so the loss acts on outliers, not on the
         bulk, whatever the noise level).
@@ -77,7 +78,7 @@ class RefineOptions:
     ink_offset: bool = False
     vertices_with_edges: bool = False
     outer_iterations: int = 3
-    max_nfev: int = 200
+    max_nfev: int = 200  # Levenberg-Marquardt iterations per round
 
 
 @dataclass
@@ -266,6 +267,19 @@ def _project(cam_K: np.ndarray, dist: np.ndarray, R: np.ndarray, t: np.ndarray, 
     return np.c_[u, v]
 
 
+def _project_views(
+    K: np.ndarray, dist: np.ndarray, Rs: np.ndarray, Ts: np.ndarray, XY: np.ndarray, view: np.ndarray
+) -> np.ndarray:
+    """Pixels (N, 2) of target-plane points ``XY`` (N, 2) mm, each seen by the pose
+    ``(Rs[view], Ts[view])`` of its view (``Rs`` (V, 3, 3), ``Ts`` (V, 3))."""
+    R = Rs[view]
+    Xc = XY[:, :1] * R[:, :, 0] + XY[:, 1:2] * R[:, :, 1] + Ts[view]
+    xy = distort_normalised(Xc[:, :2] / Xc[:, 2:3], dist)
+    u = K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2]
+    v = K[1, 1] * xy[:, 1] + K[1, 2]
+    return np.stack([u, v], axis=1)
+
+
 def _back_project(cam: CameraModel, R: np.ndarray, t: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Target-plane points (N, 2) seen at pixels ``uv`` (N, 2)."""
     xy = undistort_normalised(cam.pixels_to_normalised(uv), cam.dist)
@@ -353,44 +367,69 @@ def refine_planar(
     row_start = np.concatenate([[0], np.cumsum(counts)]).astype(int)
     feet = _feet(camera, poses, target, observations)
 
-    def side_cache(feet) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None]:
-        """Per view: the feet on the sides (M, 2) mm, their tangent steps, the edge points and
-        their blur widths."""
-        out = []
+    def side_cache(feet) -> dict:
+        """All views' side observations stacked: the feet on the sides ``F`` (M, 2) mm, their
+        tangent steps ``E``, the edge points ``P`` (M, 2) px, their blur widths ``S`` (M,), the
+        view of each ``vi`` (M,) and each view's slice ``bounds`` (V + 1,)."""
+        Fs, Es, Ps, Ss, Vs = [], [], [], [], []
+        bounds = [0]
         for v, obs in enumerate(observations):
-            Fs, Es, Ps, Ss = [], [], [], []
             for k, ((A, B), pts) in enumerate(zip(sides, obs.edge_points, strict=True)):
                 if len(pts):
                     Fs.append(A + feet[v][k][:, None] * (B - A))
                     Es.append(np.broadcast_to(1e-3 * (B - A), (len(pts), 2)))
                     Ps.append(np.asarray(pts, float))
                     Ss.append(_sigmas(obs.edge_sigma, k, len(pts)))
-            out.append(
-                (np.concatenate(Fs), np.concatenate(Es), np.concatenate(Ps), np.concatenate(Ss))
-                if Fs
-                else None
-            )
-        return out
+                    Vs.append(np.full(len(pts), v))
+            bounds.append(bounds[-1] + sum(len(p) for p in obs.edge_points))
+        if not Fs:
+            return {"F": None, "bounds": np.array(bounds)}
+        return {
+            "F": np.concatenate(Fs),
+            "E": np.concatenate(Es),
+            "P": np.concatenate(Ps),
+            "S": np.concatenate(Ss),
+            "vi": np.concatenate(Vs),
+            "bounds": np.array(bounds),
+        }
 
     def residuals(x: np.ndarray, cache=None, per_view: bool = False):
         cam, ps = pk.unpack(x, camera)
         K, dist = cam.K, cam.dist
         kappa = pk.kappa(x)
         ink = pk.ink(x)
+        V = len(ps)
+        Rs = np.array([R for R, _ in ps])
+        Ts = np.array([t for _, t in ps])
+        n_pts = len(target.points)
+        # the model points and all sides of all views in one projection
+        XY = [np.tile(target.points, (V, 1)), np.broadcast_to(centre, (V, 2))]
+        vv = [np.repeat(np.arange(V), n_pts), np.arange(V)]
+        if cache["F"] is not None:
+            F, P, vi = cache["F"], cache["P"], cache["vi"]
+            m = len(F)
+            XY += [F, F + cache["E"], F - cache["E"]]
+            vv += [vi, vi, vi]
+        q = _project_views(K, dist, Rs, Ts, np.concatenate(XY), np.concatenate(vv))
+        q_pts = q[: V * n_pts].reshape(V, n_pts, 2)
+        q_centre = q[V * n_pts : V * n_pts + V]
+        side_res: list[np.ndarray] = [np.zeros(0)] * V
+        if cache["F"] is not None:
+            o = V * n_pts + V
+            f, tang = q[o : o + m], q[o + m : o + 2 * m] - q[o + 2 * m : o + 3 * m]
+            nrm = np.stack([-tang[:, 1], tang[:, 0]], axis=1) / np.hypot(tang[:, 0], tang[:, 1])[:, None]
+            # orient each normal from ink to paper: away from the imaged target centre
+            nrm *= side_pol * np.sign(np.einsum("ij,ij->i", f - q_centre[vi], nrm))[:, None]
+            all_res = np.einsum("ij,ij->i", P - f, nrm) - kappa[vi] * cache["S"]
+            side_res = np.split(all_res, cache["bounds"][1:-1])
         out, detail = [], []
         for v, ((R, t), obs) in enumerate(zip(ps, observations, strict=True)):
-            rv = _project(K, dist, R, t, target.points) - obs.points
+            rv = q_pts[v] - obs.points if n_pts else np.zeros((0, 2))
             res_e, pts_e = [], []
-            if cache[v] is not None:  # all sides of the view in one projection
-                F, Eps, P, S = cache[v]
-                m = len(F)
-                q = _project(K, dist, R, t, np.concatenate([F, F + Eps, F - Eps, centre[None]]))
-                tang = q[m : 2 * m] - q[2 * m : 3 * m]
-                nrm = np.c_[-tang[:, 1], tang[:, 0]] / np.linalg.norm(tang, axis=1)[:, None]
-                # orient each normal from ink to paper: away from the imaged target centre
-                nrm *= side_pol * np.sign(np.einsum("ij,ij->i", q[:m] - q[3 * m], nrm))[:, None]
-                res_e.append(np.einsum("ij,ij->i", P - q[:m], nrm) - kappa[v] * S)
-                pts_e.append(P)
+            if len(side_res[v]):
+                res_e.append(side_res[v])
+                b = cache["bounds"]
+                pts_e.append(cache["P"][b[v] : b[v + 1]])
             for (C, r), pts, sig, din in zip(circles, circle_obs[v], circle_sig[v], dark_in, strict=True):
                 if len(pts) == 0:
                     continue
@@ -419,30 +458,32 @@ def refine_planar(
         r = np.concatenate(out)
         return (r, detail) if per_view else r
 
-    def jacobian(x: np.ndarray, cache=None) -> np.ndarray:
+    # Sparsity: every row depends on the globals and on its own view's block only.
+    view_of_row = np.repeat(np.arange(pk.n_views), np.diff(row_start))
+
+    def jacobian(x: np.ndarray, cache=None) -> BlockJacobian:
+        """Forward differences in ``n_global + per_view`` evaluations, in blocks."""
         r0 = residuals(x, cache=cache)
-        J = np.zeros((n_res, pk.size))
+        Jg = np.zeros((n_res, pk.n_global))
         for j in range(pk.n_global):
             h = 1.5e-8 * max(1.0, abs(x[j]))
             xp = x.copy()
             xp[j] += h
-            J[:, j] = (residuals(xp, cache=cache) - r0) / h
+            Jg[:, j] = (residuals(xp, cache=cache) - r0) / h
+        Jv = np.zeros((n_res, pk.per_view))
         for j in range(pk.per_view):
             idx = pk.n_global + pk.per_view * np.arange(pk.n_views) + j
             h = 1.5e-8 * np.maximum(1.0, np.abs(x[idx]))
             xp = x.copy()
             xp[idx] += h
-            dr = residuals(xp, cache=cache) - r0
-            for v in range(pk.n_views):
-                a, b = row_start[v], row_start[v + 1]
-                J[a:b, idx[v]] = dr[a:b] / h[v]
-        return J
+            Jv[:, j] = (residuals(xp, cache=cache) - r0) / h[view_of_row]
+        return BlockJacobian(Jg, Jv, view_of_row)
 
     it = [0]
 
-    def callback(intermediate_result) -> None:
+    def callback(_: int, cost: float) -> None:
         it[0] += 1
-        rms = float(np.sqrt(2 * intermediate_result.cost / n_res))
+        rms = float(np.sqrt(2 * cost / n_res))
         history.append(rms)
         if progress is not None:
             progress(it[0], rms)
@@ -457,17 +498,15 @@ def refine_planar(
         if robust and f_scale is None:
             r_now = residuals(x, cache=side_cache(feet))
             f_scale = max(2.5 * robust_sigma(r_now), 1e-3)
-        res = least_squares(
-            residuals,
+        cache = side_cache(feet)
+        res = levenberg_marquardt(
+            lambda x_, c=cache: residuals(x_, cache=c),
+            lambda x_, c=cache: jacobian(x_, cache=c),
             x,
-            jac=jacobian,
-            method="trf",
-            tr_solver="exact",
+            pk.n_views,
             loss=options.loss if robust else "linear",
             f_scale=f_scale if robust else 1.0,
-            x_scale="jac",
-            max_nfev=options.max_nfev,
-            kwargs={"cache": side_cache(feet)},
+            max_iterations=options.max_nfev,
             callback=callback,
         )
         step = np.abs(res.x - x).max()
@@ -487,7 +526,7 @@ def refine_planar(
         [np.sqrt(np.mean(d[2] ** 2)) if len(d[2]) else np.sqrt(np.mean(d[0] ** 2)) for d in detail]
     )
     inflation = correlation_inflation([d[2] for d in detail])
-    std = _standard_deviations(res, pk, n_res, r, inflation)
+    std = _standard_deviations(res.information(pk.n_views), pk, r, inflation)
     return RefineResult(
         camera=cam,
         poses=ps,
@@ -543,14 +582,12 @@ def correlation_inflation(per_view_residuals: list[np.ndarray], max_lag: int = 2
 
 
 def _standard_deviations(
-    res, pk: _Packing, n_res: int, r: np.ndarray, inflation: float = 1.0
+    JtJ: np.ndarray, pk: _Packing, r: np.ndarray, inflation: float = 1.0
 ) -> dict[str, float]:
     """One-sigma standard deviations of the global parameters from the Gauss-Newton covariance
     ``sigma^2 (J^T J)^-1`` at the solution, with ``sigma^2`` the robust residual variance
     (``1.4826 MAD``, at least ``|r|^2 / (m - n)`` of the inliers), times ``inflation`` for the
     correlation of neighbouring edge points (:func:`correlation_inflation`)."""
-    J = np.asarray(res.jac)
-    JtJ = J.T @ J
     s_rob = robust_sigma(r)
     inl = np.abs(r) <= 3 * s_rob if s_rob > 0 else np.ones(len(r), bool)
     sigma2 = max(float(r[inl] @ r[inl]) / max(1, inl.sum() - pk.size), s_rob**2) * inflation**2

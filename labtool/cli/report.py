@@ -59,6 +59,32 @@ def print_calibration(data: dict[str, Any], console=None) -> None:
             r.get("reason", ""),
         )
     con.print(v)
+    print_determinacy(data, console)
+
+
+def print_determinacy(data: dict[str, Any], console=None) -> None:
+    """One line on how well the views determine K (IAC singular values, pose diversity), and
+    each of the result's ``warnings`` on stderr as ``warning: ...``."""
+    import sys
+
+    from rich.console import Console
+
+    det = data.get("determinacy")
+    if det:
+        con = console or Console()
+        line = f"views determine K: {det['status']} (IAC gap {det['gap']:.2g}, ratio {det['sv_ratio']:.2g}"
+        div = det.get("diversity")
+        if div and div.get("n_views"):
+            tilts = div["tilt_deg"]
+            line += (
+                f"; tilts {min(tilts):.0f}-{max(tilts):.0f} deg, tilt-axis spread "
+                f"{div['axis_spread_deg']:.0f} deg, off one axis {div['common_axis_deg']:.1f} deg"
+            )
+            if div.get("coverage") is not None:
+                line += f", coverage {div['coverage'] * 100:.0f} %"
+        con.print(line + ")", highlight=False)
+    for w in data.get("warnings", []) or []:
+        print(f"warning: {w}", file=sys.stderr, flush=True)
 
 
 def print_lines(data: dict[str, Any], console=None) -> None:

@@ -58,8 +58,10 @@ def test_refined_calibration_meets_acceptance(acceptance_views, level):
     assert ek1 < f * TOL["k1"]
     # the refinement explains the data to the detector's noise level
     assert result.rms_px < 0.1 * f
+    # the lens model chosen on held-out views is the true one (radial k1 only)
+    assert result.lens_model["model"] == "k1", result.lens_model
     # reported uncertainties are finite and positive for every estimated parameter
-    assert set(result.std) >= {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"}
+    assert set(result.std) >= {"fx", "fy", "cx", "cy", "k1"}
     assert all(0 < s < 10 for s in result.std.values())
 
 
