@@ -18,7 +18,7 @@ Conventions: pixels with centres at integer coordinates; poses ``x_cam = R X + t
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from ..errors import DegenerateInputError, InputError
 from ..geometry.conic_pencil import intersect_conics, intersect_conics_quartic
 from ..models.camera import CameraModel
 from .polygon import FRONTO_PARALLEL_DIAGONALS, CalibrationResult, image_normaliser, min_views
-from .refine import PlanarTarget, RefineOptions, TargetObservation, refine_dropping_outliers
+from .refine import PlanarTarget, RefineOptions, TargetObservation
 from .views import ViewReport
 
 
@@ -39,11 +39,13 @@ class CircleView:
     edge_points: per target circle, its sub-pixel edge points (M_i, 2) px, in the target's
         circle order (e.g. inner then outer for the concentric pattern).
     fit_rms_px: per circle, the RMS distance of the edge points to their fitted conic.
+    edge_sigma: per target circle, each edge point's measured blur width (M_i,) px; may be empty.
     """
 
     name: str
     edge_points: list[np.ndarray]
     fit_rms_px: list[float] = field(default_factory=list)
+    edge_sigma: list[np.ndarray] = field(default_factory=list)
 
 
 @dataclass
@@ -284,6 +286,7 @@ def refine_circle_views(
     max_points: int = 240,
     progress: Callable[[int, float], None] | None = None,
     determinacy=None,
+    polarity: Sequence[float] = (),
 ) -> CalibrationResult:
     """Poses from the linear K, then the ML refinement on the circles' edge points.
 
@@ -293,12 +296,20 @@ def refine_circle_views(
     ``outlier_factor`` times the median (and 0.3 px) are dropped with a reason and the refinement
     is repeated, as for the dodecagon. ``refine=False`` returns the linear solution only.
     ``determinacy``: the linear solution's :class:`labtool.calib.degeneracy.Determinacy`, kept in
-    the result (its warnings and numbers).
+    the result (its warnings and numbers). ``polarity``: per circle, +1 ink inside the edge, -1
+    ink outside, 0 a stroke's centre line (:class:`labtool.calib.refine.PlanarTarget`); the
+    printed-edge offset (ink spread) is estimated unless every circle is a centre line.
     """
+    from .model_selection import refine_choosing_model
+
     extra = {}
     if determinacy is not None:
         extra = {"warnings": list(determinacy.warnings), "determinacy": determinacy.to_dict()}
-    target = PlanarTarget(points=np.zeros((0, 2)), sides=(), circles=tuple(circles))
+    target = PlanarTarget(
+        points=np.zeros((0, 2)), sides=(), circles=tuple(circles), circles_polarity=tuple(polarity)
+    )
+    if polarity and not any(polarity):
+        options = replace(options, ink_offset=False)
     used = [i for i, r in enumerate(reports) if r.used]
     poses: list = [None] * len(views)
     for i in used:
@@ -312,12 +323,18 @@ def refine_circle_views(
             cam0, K_lin, float("nan"), {}, reports, poses, [], [None] * len(views), method, **extra
         )
     need = min_views(zero_skew=options.fix_skew, square_pixels=False)
-    thin = {i: [_subsample(p, max_points) for p in views[i].edge_points] for i in used}
-    res = refine_dropping_outliers(
+    def observe(i: int) -> TargetObservation:
+        v = views[i]
+        sig = list(v.edge_sigma) if len(v.edge_sigma) == len(v.edge_points) else []
+        pts = [_subsample(p, max_points) for p in v.edge_points]
+        sig = [_subsample(s, max_points) for s in sig]
+        return TargetObservation(np.zeros((0, 2)), [], pts, circle_sigma=sig)
+
+    res, choice = refine_choosing_model(
         cam0,
         poses,
         used,
-        lambda i: TargetObservation(np.zeros((0, 2)), [], thin[i]),
+        observe,
         target,
         reports,
         options,
@@ -330,8 +347,17 @@ def refine_circle_views(
         poses[i] = res.poses[k]
         reports[i].rms_px = float(res.view_rms_px[k])
         residuals[i] = res.residuals[k]
+    extra.update(lens_model=choice.to_dict(), edges=res.edge_summary())
     return CalibrationResult(
         res.camera, K_lin, res.rms_px, res.std, reports, poses, res.rms_history, residuals, method, **extra
+    )
+
+
+def edge_polarity(edges: Sequence[dict]) -> tuple[float, ...]:
+    """Per layout edge (``layout.parameters["edges"]``), +1 if the ink is inside it, -1 if outside,
+    0 if the detector reports the stroke's centre line there (``"centre_line"`` set)."""
+    return tuple(
+        0.0 if e.get("centre_line") else (1.0 if e["dark_inside"] else -1.0) for e in edges
     )
 
 
@@ -494,6 +520,7 @@ def calibrate_intersecting_images(
             refine=refine,
             progress=prog,
             determinacy=diag[0],
+            polarity=edge_polarity(edges),
         )
 
     return calibrate_circle_images(

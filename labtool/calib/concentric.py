@@ -26,7 +26,7 @@ import numpy as np
 from .. import geometry as g
 from ..errors import DegenerateInputError, InputError
 from ..geometry.conic_pencil import ConcentricSolution, concentric_centre
-from .circles import CircleView, refine_circle_views, solve_K
+from .circles import CircleView, edge_polarity, refine_circle_views, solve_K
 from .polygon import FRONTO_PARALLEL_DIAGONALS, CalibrationResult, image_normaliser, min_views
 from .refine import RefineOptions
 from .views import ViewReport, image_size_of, refinement_progress, require_views, restore_input_order
@@ -150,10 +150,12 @@ def calibrate_concentric(
     refine: bool = True,
     rows: str = "orthogonality",
     progress: Callable[[int, float], None] | None = None,
+    polarity: Sequence[float] = (),
 ) -> CalibrationResult:
     """Calibrate from views of two concentric circles: linear solution (3.4.3), then refinement.
 
-    ``circles`` (mm) must match each view's ``edge_points`` (inner first). Raises
+    ``circles`` (mm) must match each view's ``edge_points`` (inner first); ``polarity`` per
+    circle as :func:`labtool.calib.circles.refine_circle_views` (default: all ink inside). Raises
     :class:`DegenerateInputError` (with advice) when the views do not determine K.
     """
     diag: list = []
@@ -172,6 +174,7 @@ def calibrate_concentric(
         refine=refine,
         progress=progress,
         determinacy=diag[0],
+        polarity=polarity,
     )
 
 
@@ -218,10 +221,18 @@ def calibrate_concentric_images(
     edges = layout.parameters["edges"]
     order = np.argsort([e["radius_mm"] for e in edges])
     circles = [edge_circles(layout)[i] for i in order]
+    polarity = [edge_polarity(edges)[i] for i in order]
 
     def solve(views, size, prog):
         return calibrate_concentric(
-            views, size, circles=circles, options=options, refine=refine, rows=rows, progress=prog
+            views,
+            size,
+            circles=circles,
+            options=options,
+            refine=refine,
+            rows=rows,
+            progress=prog,
+            polarity=polarity,
         )
 
     return calibrate_circle_images(

@@ -59,7 +59,8 @@ class RefineOptions:
         ``kappa`` per view is nearly degenerate with the view's distance. Points given without a
         blur width shift by ``kappa`` px.
     ink_offset: estimate one printed-edge offset (mm, ink grows into the paper when positive)
-        for circle targets: a laser printer's ink spread changes the printed radii. (A regular
+        for circle targets: a laser printer's ink spread changes the printed radii. ``None``
+        (default): wherever it applies (circle edges that are not stroke centre lines). (A regular
         polygon needs none: a uniform offset of its sides is a scaling, absorbed by the poses.)
     vertices_with_edges: also fit the detector's vertices where a view has edge points (the
         vertices are derived from the same edges, under the detector's own lens model; by default
@@ -75,7 +76,7 @@ class RefineOptions:
     loss: str = "huber"
     f_scale_px: float | None = None
     edge_offset: str = "global"
-    ink_offset: bool = False
+    ink_offset: bool | None = None
     vertices_with_edges: bool = False
     outer_iterations: int = 3
     max_nfev: int = 200  # Levenberg-Marquardt iterations per round
@@ -106,15 +107,16 @@ class PlanarTarget:
     points: (P, 2) model points (P may be 0); sides: straight sides as index pairs into
     ``points``; circles: ``((cx, cy), radius)`` of each circle whose edge points are observed.
     sides_dark_inside: the polygon is ink inside its sides (dark-to-bright normals point out).
-    circles_dark_inside: per circle, whether the ink lies inside that edge (a disc or a ring's
-    outer edge) or outside it (a ring's inner edge); empty: all dark inside.
+    circles_polarity: per circle, ``+1`` if the ink lies inside that edge (a disc or a ring's
+    outer edge), ``-1`` if outside it (a ring's inner edge), ``0`` if the observed points are a
+    stroke's centre line (no edge shift, no ink spread); empty: all ``+1``.
     """
 
     points: np.ndarray
     sides: tuple[tuple[int, int], ...]
     circles: tuple[tuple[tuple[float, float], float], ...] = ()
     sides_dark_inside: bool = True
-    circles_dark_inside: tuple[bool, ...] = ()
+    circles_polarity: tuple[float, ...] = ()
 
 
 @dataclass
@@ -267,6 +269,71 @@ def _project(cam_K: np.ndarray, dist: np.ndarray, R: np.ndarray, t: np.ndarray, 
     return np.c_[u, v]
 
 
+def _stack_circles(observations, circle_obs: list[list[np.ndarray]], n_circles: int) -> dict:
+    """All views' circle edge points stacked (view by view, circle by circle): points ``P``
+    (M, 2) px, blur widths ``S`` (M,), view ``vi`` and circle ``ci`` of each, and each view's
+    slice ``bounds`` (V + 1,)."""
+    P, S, vi, ci, bounds = [], [], [], [], [0]
+    for v, (obs, per_circle) in enumerate(zip(observations, circle_obs, strict=True)):
+        for k, pts in enumerate(per_circle):
+            if len(pts):
+                P.append(np.asarray(pts, float))
+                S.append(_sigmas(obs.circle_sigma, k, len(pts)))
+                vi.append(np.full(len(pts), v))
+                ci.append(np.full(len(pts), k))
+        bounds.append(bounds[-1] + sum(len(p) for p in per_circle))
+    if not P:
+        return {"P": None, "bounds": np.array(bounds)}
+    return {
+        "P": np.concatenate(P),
+        "S": np.concatenate(S),
+        "vi": np.concatenate(vi),
+        "ci": np.concatenate(ci),
+        "bounds": np.array(bounds),
+    }
+
+
+def _circle_residuals(
+    cam: CameraModel,
+    Rs: np.ndarray,
+    Ts: np.ndarray,
+    circles: list[tuple[np.ndarray, float]],
+    polarity: np.ndarray,
+    ink: float,
+    kappa: np.ndarray,
+    stack: dict,
+) -> list[np.ndarray]:
+    """Per view, the normal distances (px) of its circle edge points to the projected circles.
+
+    The foot on a circle follows the parameters (back-projection inside the cost): fixed feet
+    would let the in-plane rotation about a single centre slide the feet along the circle, where
+    a normal distance no longer measures the gap. A printed radius is ``r + polarity * ink``.
+    """
+    V = len(Rs)
+    if stack["P"] is None:
+        return [np.zeros(0)] * V
+    P, vi, ci = stack["P"], stack["vi"], stack["ci"]
+    C = np.array([c for c, _ in circles])[ci]
+    pol = polarity[ci]
+    rr = np.array([r for _, r in circles])[ci] + pol * ink
+    xy = undistort_normalised(cam.pixels_to_normalised(P), cam.dist)
+    H = np.concatenate([Rs[:, :, :2], Ts[:, :, None]], axis=2)
+    Hinv = np.linalg.inv(H)[vi]
+    X = np.einsum("nij,nj->ni", Hinv, np.c_[xy, np.ones(len(xy))])
+    d = X[:, :2] / X[:, 2:3] - C
+    phi = np.nan_to_num(np.arctan2(d[:, 1], d[:, 0]))
+    eps = 1e-4
+    feet = [C + rr[:, None] * np.stack([np.cos(phi + e), np.sin(phi + e)], axis=1) for e in (0.0, eps, -eps)]
+    m = len(P)
+    q = _project_views(cam.K, cam.dist, Rs, Ts, np.concatenate([*feet, C]), np.tile(vi, 4))
+    f, tang, c_img = q[:m], q[m : 2 * m] - q[2 * m : 3 * m], q[3 * m :]
+    nrm = np.stack([-tang[:, 1], tang[:, 0]], axis=1) / np.hypot(tang[:, 0], tang[:, 1])[:, None]
+    sgn = np.where(pol != 0, np.sign(pol), 1.0)
+    nrm *= (sgn * np.sign(np.einsum("ij,ij->i", f - c_img, nrm)))[:, None]
+    res = np.einsum("ij,ij->i", P - f, nrm) - kappa[vi] * np.abs(pol) * stack["S"]
+    return np.split(res, stack["bounds"][1:-1])
+
+
 def _project_views(
     K: np.ndarray, dist: np.ndarray, Rs: np.ndarray, Ts: np.ndarray, XY: np.ndarray, view: np.ndarray
 ) -> np.ndarray:
@@ -339,8 +406,9 @@ def refine_planar(
     if len(observations) != len(poses):
         raise DegenerateInputError(f"{len(poses)} poses for {len(observations)} views")
     circles = [(np.asarray(c, float), float(r)) for c, r in target.circles]
-    dark_in = list(target.circles_dark_inside) or [True] * len(circles)
-    pk = _Packing(options, len(observations), ink=options.ink_offset and bool(circles), hold=hold_camera)
+    polarity = np.array(list(target.circles_polarity) or [1.0] * len(circles), float)
+    ink = options.ink_offset is not False and bool(np.any(polarity != 0))
+    pk = _Packing(options, len(observations), ink=ink, hold=hold_camera)
     x = pk.pack(camera, poses)
     history: list[float] = []
     sides = [(target.points[i], target.points[j]) for i, j in target.sides]
@@ -350,10 +418,7 @@ def refine_planar(
     # Jacobian needs one evaluation per global parameter and one per pose parameter for all
     # the views together.
     circle_obs = [_circle_points(o, len(circles)) for o in observations]
-    circle_sig = [
-        [_sigmas(o.circle_sigma, k, len(p)) for k, p in enumerate(c)]
-        for o, c in zip(observations, circle_obs, strict=True)
-    ]
+    circle_stack = _stack_circles(observations, circle_obs, len(circles))
     use_vertices = [
         options.vertices_with_edges or not any(len(e) for e in o.edge_points) for o in observations
     ]
@@ -422,33 +487,19 @@ def refine_planar(
             nrm *= side_pol * np.sign(np.einsum("ij,ij->i", f - q_centre[vi], nrm))[:, None]
             all_res = np.einsum("ij,ij->i", P - f, nrm) - kappa[vi] * cache["S"]
             side_res = np.split(all_res, cache["bounds"][1:-1])
+        circle_res = _circle_residuals(cam, Rs, Ts, circles, polarity, ink, kappa, circle_stack)
         out, detail = [], []
-        for v, ((R, t), obs) in enumerate(zip(ps, observations, strict=True)):
+        for v, obs in enumerate(observations):
             rv = q_pts[v] - obs.points if n_pts else np.zeros((0, 2))
             res_e, pts_e = [], []
             if len(side_res[v]):
                 res_e.append(side_res[v])
                 b = cache["bounds"]
                 pts_e.append(cache["P"][b[v] : b[v + 1]])
-            for (C, r), pts, sig, din in zip(circles, circle_obs[v], circle_sig[v], dark_in, strict=True):
-                if len(pts) == 0:
-                    continue
-                # the foot on a circle follows the parameters (back-projection inside the cost):
-                # fixed feet would let the in-plane rotation about a single centre slide the
-                # feet along the circle, where a normal distance no longer measures the gap
-                d = _back_project(cam, R, t, pts) - C
-                phi = np.nan_to_num(np.arctan2(d[:, 1], d[:, 0]))
-                eps = 1e-4
-                pol = 1.0 if din else -1.0
-                rr = r + pol * ink
-                F = [C + rr * np.c_[np.cos(phi + e), np.sin(phi + e)] for e in (0.0, eps, -eps)]
-                f, fp, fm = (_project(K, dist, R, t, X) for X in F)
-                c_img = _project(K, dist, R, t, C[None])[0]
-                tang = fp - fm
-                nrm = np.c_[-tang[:, 1], tang[:, 0]] / np.linalg.norm(tang, axis=1)[:, None]
-                nrm *= pol * np.sign(np.einsum("ij,ij->i", f - c_img, nrm))[:, None]
-                res_e.append(np.einsum("ij,ij->i", pts - f, nrm) - kappa[v] * sig)
-                pts_e.append(pts)
+            if len(circle_res[v]):
+                res_e.append(circle_res[v])
+                b = circle_stack["bounds"]
+                pts_e.append(circle_stack["P"][b[v] : b[v + 1]])
             re = np.concatenate(res_e) if res_e else np.zeros(0)
             if use_vertices[v]:
                 out.append(rv.ravel())
