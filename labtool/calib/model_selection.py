@@ -32,6 +32,19 @@ DIST_MODELS: dict[str, tuple[int, bool, bool]] = {
 MIN_GAIN = 0.01
 
 
+def camera_for_model(camera: CameraModel, model: str) -> CameraModel:
+    """``camera`` with the distortion terms that ``model`` does not estimate set to 0 (they are
+    held at their starting values by the refinement)."""
+    radial, tangential, k3 = DIST_MODELS[model]
+    d = np.array(camera.dist, float)
+    d[radial:2] = 0.0
+    if not tangential:
+        d[2:4] = 0.0
+    if not k3:
+        d[4] = 0.0
+    return CameraModel(camera.K, d, camera.image_size)
+
+
 def options_for_model(options: RefineOptions, model: str) -> RefineOptions:
     """``options`` with the distortion terms of ``model`` (one of :data:`DIST_MODELS`)."""
     if model not in DIST_MODELS:
@@ -213,7 +226,8 @@ def refine_choosing_model(
     def fit_model(name: str) -> tuple[RefineResult, list[TargetObservation]]:
         if name == "k1k2":
             return base, obs
-        return refine_planar(base.camera, base.poses, target, obs, options_for_model(options, name)), obs
+        start = camera_for_model(base.camera, name)
+        return refine_planar(start, base.poses, target, obs, options_for_model(options, name)), obs
 
     candidates = ["k1", "k1k2", "k1k2p1p2"] + (["k1k2k3p1p2"] if options.k3 else [])
     choice, res = select_distortion_model(fit_model, target, options, candidates)

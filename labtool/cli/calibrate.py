@@ -23,7 +23,15 @@ def dodecagon(
     fix_skew: bool = typer.Option(
         True, "--fix-skew/--no-fix-skew", help="Hold the skew at 0 (modern sensors)."
     ),
-    k3: bool = typer.Option(False, "--k3/--no-k3", help="Also estimate the sixth-order radial term k3."),
+    k3: bool = typer.Option(
+        False, "--k3/--no-k3", help="With --dist-model auto, also try the sixth-order radial term k3."
+    ),
+    dist_model: str = typer.Option(
+        "auto",
+        "--dist-model",
+        help="Lens model: auto (the simplest that predicts held-out views as well as the next), "
+        "k1, k1k2, k1k2p1p2 or k1k2k3p1p2 (OpenCV's coefficient order).",
+    ),
     circumradius_mm: float = typer.Option(
         80.0, "--circumradius-mm", min=0.001, help="Printed circumradius (scale of the reported poses only)."
     ),
@@ -40,7 +48,6 @@ def dodecagon(
     3 calibration failed (too few usable views, degenerate poses).
     """
     from ..calib.dodecagon import calibrate_dodecagon_images
-    from ..calib.refine import RefineOptions
     from ..imageio import list_images, read_image
     from .report import print_calibration
 
@@ -55,7 +62,7 @@ def dodecagon(
         arrays,
         [f.name for f in files],
         circumradius_mm=circumradius_mm,
-        options=RefineOptions(fix_skew=fix_skew, k3=k3),
+        options=_refine_options(fix_skew, k3, dist_model),
         refine=not linear_only,
         progress=progress,
     )
@@ -94,9 +101,32 @@ def _version() -> str:
 _IMAGES = typer.Argument(..., help="Image files and/or folders of images (png, jpg, tif, ...).")
 _JSON = typer.Option(None, "--json", help="Write the calibration as JSON to this file.")
 _FIX_SKEW = typer.Option(True, "--fix-skew/--no-fix-skew", help="Hold the skew at 0 (modern sensors).")
-_K3 = typer.Option(False, "--k3/--no-k3", help="Also estimate the sixth-order radial term k3.")
+_K3 = typer.Option(
+    False, "--k3/--no-k3", help="With --dist-model auto, also try the sixth-order radial term k3."
+)
 _LINEAR = typer.Option(False, "--linear-only", help="Stop at the book's linear solution (no lens model).")
 _QUIET = typer.Option(False, "--quiet", "-q", help="No progress lines on stderr.")
+_DIST_MODEL = typer.Option(
+    "auto",
+    "--dist-model",
+    help="Lens model: auto (the simplest that predicts held-out views as well as the next), "
+    "k1, k1k2, k1k2p1p2 or k1k2k3p1p2 (OpenCV's coefficient order).",
+)
+
+
+def _refine_options(fix_skew: bool, k3: bool, dist_model: str):
+    """RefineOptions from the shared command-line options; an unknown model is bad input."""
+    from ..calib.model_selection import DIST_MODELS
+    from ..calib.refine import RefineOptions
+    from ..errors import InputError
+
+    if dist_model != "auto" and dist_model not in DIST_MODELS:
+        raise InputError(
+            f"unknown --dist-model {dist_model!r}", advice=f"use auto or one of {', '.join(DIST_MODELS)}"
+        )
+    return RefineOptions(fix_skew=fix_skew, k3=k3 or dist_model == "k1k2k3p1p2", dist_model=dist_model)
+
+
 _STROKE = typer.Option(2.0, "--stroke-mm", min=0.01, help="Line width of the 'outlines' style, mm.")
 
 
@@ -116,6 +146,7 @@ def concentric(
     ),
     fix_skew: bool = _FIX_SKEW,
     k3: bool = _K3,
+    dist_model: str = _DIST_MODEL,
     linear_only: bool = _LINEAR,
     quiet: bool = _QUIET,
 ) -> None:
@@ -126,7 +157,6 @@ def concentric(
     20-60 degrees about different axes. Exit codes: 0 success, 2 bad input, 3 calibration failed.
     """
     from ..calib.concentric import calibrate_concentric_images
-    from ..calib.refine import RefineOptions
     from ..imageio import list_images, read_image
     from ..patterns.circles import concentric_layout
     from .report import print_calibration
@@ -138,7 +168,7 @@ def concentric(
         arrays,
         [f.name for f in files],
         layout,
-        options=RefineOptions(fix_skew=fix_skew, k3=k3),
+        options=_refine_options(fix_skew, k3, dist_model),
         refine=not linear_only,
         progress=_progress(quiet),
         rows=rows,
@@ -168,6 +198,7 @@ def intersecting_circles(
     ),
     fix_skew: bool = _FIX_SKEW,
     k3: bool = _K3,
+    dist_model: str = _DIST_MODEL,
     linear_only: bool = _LINEAR,
     quiet: bool = _QUIET,
 ) -> None:
@@ -178,7 +209,6 @@ def intersecting_circles(
     0 success, 2 bad input, 3 calibration failed (e.g. circles that do not cross).
     """
     from ..calib.circles import calibrate_intersecting_images
-    from ..calib.refine import RefineOptions
     from ..errors import InputError
     from ..imageio import list_images, read_image
     from ..patterns.circles import intersecting_circles_layout
@@ -195,7 +225,7 @@ def intersecting_circles(
         arrays,
         [f.name for f in files],
         layout,
-        options=RefineOptions(fix_skew=fix_skew, k3=k3),
+        options=_refine_options(fix_skew, k3, dist_model),
         refine=not linear_only,
         solver=solver,
         progress=_progress(quiet),

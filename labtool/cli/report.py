@@ -47,6 +47,16 @@ def print_calibration(data: dict[str, Any], console=None) -> None:
         + ("n/a (linear solution)" if rms is None or not math.isfinite(rms) else f"{rms:.4f} px"),
         highlight=False,
     )
+    lens = data.get("lens_model")
+    if lens:
+        con.print(f"lens model: {lens['reason']}", highlight=False)
+    edges = data.get("edges")
+    if edges:
+        kappa = ", ".join(f"{k:+.3f}" for k in edges.get("kappa", []))
+        line = f"edges: shift {kappa} x blur (camera response)"
+        if edges.get("ink_mm"):
+            line += f", printed edges {edges['ink_mm']:+.3f} mm (ink spread)"
+        con.print(line, highlight=False)
     v = Table(title="views", show_edge=False)
     for col in ("file", "used", "tilt", "rms px", "reason"):
         v.add_column(col)

@@ -131,6 +131,12 @@ def profile_asymmetry(prof: np.ndarray, ts: np.ndarray, quantile: float = 0.25) 
     return t_lo + t_hi - 2 * t_mid
 
 
+# The levels 0.1 and 0.9 of the edge step: far enough into the tails that the asymmetry a
+# response causes is large against the interpolation and noise errors (0.25/0.75 gave gamma
+# estimates off by 30 % at 2 grey levels of noise), near enough to stay on the ramp.
+ASYMMETRY_QUANTILE = 0.1
+
+
 def estimate_response_gamma(
     image: np.ndarray,
     points: np.ndarray,
@@ -161,7 +167,7 @@ def estimate_response_gamma(
         return 1.0
 
     def mean_asym(gamma: float) -> float:
-        a = profile_asymmetry(prof**gamma, ts)
+        a = profile_asymmetry(prof**gamma, ts, ASYMMETRY_QUANTILE)
         a = a[np.isfinite(a)]
         if len(a) < 20:
             return float("nan")
@@ -171,7 +177,7 @@ def estimate_response_gamma(
 
     # Leave a linear camera alone: estimate only when the edges' asymmetry in the image as it
     # is exceeds 3 standard errors (neighbouring profiles share pixels: a third of them count).
-    a1 = profile_asymmetry(prof, ts)
+    a1 = profile_asymmetry(prof, ts, ASYMMETRY_QUANTILE)
     a1 = a1[np.isfinite(a1)]
     if len(a1) < 20 or abs(np.mean(a1)) < 3 * np.std(a1) / np.sqrt(len(a1) / 3):
         return 1.0

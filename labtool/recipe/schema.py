@@ -95,6 +95,9 @@ class SolveStep(_Step):
     views_from: str = Field("capture", description="id of the capture (or scan) step")
     fix_skew: bool = True
     k3: bool = False
+    dist_model: Literal["auto", "k1", "k1k2", "k1k2p1p2", "k1k2k3p1p2"] = Field(
+        "auto", description="lens model: auto (chosen by held-out views) or OpenCV-order terms"
+    )
     refine: bool = True
     pitch_mm: float | None = Field(None, gt=0, description="display-mirror: the display's pixel pitch")
     max_pose_angle_deg: float = Field(60.0, gt=0, le=90, description="display-mirror: largest mirror angle")

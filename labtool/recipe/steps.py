@@ -339,7 +339,7 @@ def _solve_other(ctx: RunContext, step: SolveStep, recs, images, progress) -> di
         images,
         names,
         _circle_layout(ctx, step.method),
-        options=RefineOptions(fix_skew=step.fix_skew, k3=step.k3),
+        options=RefineOptions(fix_skew=step.fix_skew, k3=step.k3, dist_model=step.dist_model),
         refine=step.refine,
         progress=progress,
     )
@@ -384,7 +384,7 @@ def run_solve(ctx: RunContext, step: SolveStep) -> dict[str, Any]:
         images,
         [r.file for r in recs],
         circumradius_mm=float(radius),
-        options=RefineOptions(fix_skew=step.fix_skew, k3=step.k3),
+        options=RefineOptions(fix_skew=step.fix_skew, k3=step.k3, dist_model=step.dist_model),
         refine=step.refine,
         progress=progress,
     )

@@ -1,0 +1,61 @@
+"""The camera response estimated from the symmetry of blurred edges (labtool.detect.subpixel)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.special import erf
+
+from labtool.detect.subpixel import edge_crossings, estimate_response_gamma, profile_asymmetry
+
+
+def _edge_image(angle_deg: float, sigma: float, encode, rng, size: int = 160, noise: float = 0.5):
+    """A dark half-plane (ink 0.06) on paper (0.85) through the image centre, Gaussian-blurred
+    by ``sigma`` px in linear light, encoded by ``encode``, on a 0-255 scale. Returns the image,
+    points on the true edge and the dark-to-bright normals."""
+    a = np.radians(angle_deg)
+    n = np.array([np.cos(a), np.sin(a)])  # dark to bright
+    c = (size - 1) / 2
+    y, x = np.mgrid[0:size, 0:size].astype(float)
+    d = (x - c) * n[0] + (y - c) * n[1]
+    lin = 0.06 + 0.79 * 0.5 * (1 + erf(d / (np.sqrt(2) * sigma)))
+    img = 255 * encode(lin) + rng.normal(0, noise, lin.shape)
+    s = np.linspace(-50, 50, 120)
+    pts = c + s[:, None] * np.array([-n[1], n[0]])
+    return img, pts, np.broadcast_to(n, pts.shape)
+
+
+def _gamma(g):
+    return lambda lin: lin ** (1 / g)
+
+
+@pytest.mark.parametrize("sigma", [1.0, 1.5, 2.5])
+def test_linear_response_is_left_alone(sigma):
+    rng = np.random.default_rng(1)
+    img, pts, nrm = _edge_image(20.0, sigma, lambda v: v, rng)
+    assert estimate_response_gamma(img, pts, nrm) == 1.0
+
+
+@pytest.mark.parametrize("g", [1.8, 2.2, 2.4])
+def test_gamma_is_recovered_and_removes_the_edge_shift(g):
+    rng = np.random.default_rng(2)
+    img, pts, nrm = _edge_image(35.0, 1.5, _gamma(g), rng)
+    est = estimate_response_gamma(img, pts, nrm)
+    assert abs(est - g) < 0.25 * g, est
+    off_raw, ok_raw = edge_crossings(img, pts, nrm)
+    lin = 255.0 * (np.clip(img, 0, None) / 255.0) ** est
+    off_lin, ok_lin = edge_crossings(lin, pts, nrm)
+    shift_raw = abs(np.mean(off_raw[ok_raw]))
+    shift_lin = abs(np.mean(off_lin[ok_lin]))
+    print(f"gamma {g}: estimated {est:.3f}, edge shift {shift_raw:.3f} px -> {shift_lin:.3f} px")
+    assert shift_raw > 0.3  # the mid-level crossing of the encoded image is well off the edge
+    assert shift_lin < 0.06
+
+
+def test_asymmetry_is_zero_for_symmetric_profiles_and_positive_when_compressed():
+    ts = np.arange(-6, 6.001, 0.25)
+    lin = 0.1 + 0.8 * 0.5 * (1 + erf(ts / (np.sqrt(2) * 1.5)))
+    prof = np.vstack([lin, lin ** (1 / 2.2)])
+    a = profile_asymmetry(prof, ts)
+    assert abs(a[0]) < 1e-3
+    assert a[1] > 0.05
