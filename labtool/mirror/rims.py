@@ -112,7 +112,10 @@ def _subpixel_rim(
     coverage = float(ok_all.mean())
     gaps = np.diff(np.r_[np.flatnonzero(ok_all), np.flatnonzero(ok_all)[:1] + m]) if ok_all.any() else [m]
     max_gap = 360.0 * float(np.max(gaps)) / m
-    if coverage < 0.9 or max_gap > 8.0:
+    # a thin printed stroke crossing the rim (a diagonal running under the mirror) hides the edge
+    # over a few px only (``m`` samples: about one per px of perimeter); an occluder over more
+    long_gap = max_gap > 8.0 and float(np.max(gaps)) * perim / m > 14.0
+    if coverage < 0.75 or long_gap:
         raise RimOccluded(
             f"the {name} mirror rim is open or occluded: edge found on {100 * coverage:.0f} % of it, "
             f"largest gap {max_gap:.0f} deg",
@@ -143,6 +146,10 @@ def detect_rims(
         )
     level = lo + 0.5 * (hi - lo)
     mask = (grey < level).astype(np.uint8)
+    # thin dark strokes printed on the board (a square's diagonals running under the mirror, a
+    # cross) touch the ring and cross its hole; an opening removes them and keeps the ring
+    k = 2 * int(np.clip(0.5 * min_radius_px, 2, 6)) + 1
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
     contours, hier = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     best = None
     occluded = None

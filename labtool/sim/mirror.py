@@ -75,8 +75,30 @@ class LineBoard(PlanarObject):
             out |= np.sum((xy - q) ** 2, axis=1) <= half * half
         return out
 
+    def coverage(self, xy: np.ndarray, du: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        """Ink coverage (N,) in [0, 1] of the sample cells centred at ``xy`` (N, 2) mm whose sides
+        map to ``du``, ``dv`` (N, 2) mm: each stroke's signed distance integrated over the cell
+        along its gradient (as :func:`labtool.sim.scene.layout_coverage`), so stroke positions are
+        not quantised to the sub-sample grid; overlapping strokes combine by the maximum."""
+        xy = np.asarray(xy, float)
+        cov = np.zeros(len(xy))
+        half = 0.5 * self.line_width_mm
+        for a, b in np.asarray(self.segments, float):
+            ab = b - a
+            t = np.clip(((xy - a) @ ab) / (ab @ ab), 0.0, 1.0)
+            r = xy - (a + t[:, None] * ab)
+            dist = np.linalg.norm(r, axis=1)
+            g = r / np.maximum(dist, 1e-12)[:, None]
+            width = np.abs(np.sum(g * du, axis=1)) + np.abs(np.sum(g * dv, axis=1)) + 1e-12
+            cov = np.maximum(cov, np.clip(0.5 - (dist - half) / width, 0.0, 1.0))
+        return cov
+
     def radiance(self, tracer, o, d, s, xy, depth):
-        rho = np.where(self.inked(xy), self.ink, self.paper).astype(np.float32)
+        diff = tracer.hit_differentials(d, s, self, depth)
+        if diff is None:
+            rho = np.where(self.inked(xy), self.ink, self.paper).astype(np.float32)
+        else:  # the ink integrated over each sample's cell (anti-aliased)
+            rho = (self.paper - (self.paper - self.ink) * self.coverage(xy, *diff)).astype(np.float32)
         return rho * tracer.scene.irradiance(o, d, s, self.normal_world())
 
 

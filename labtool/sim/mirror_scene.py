@@ -20,6 +20,7 @@ optical blur, pixel integration, noise and quantisation as :func:`labtool.sim.re
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -177,13 +178,30 @@ def _blur_integrate(hi: np.ndarray, ss: int, blur_px: float) -> np.ndarray:
     return img.reshape(h, ss, w, ss).mean(axis=(1, 3), dtype=np.float64)
 
 
-def _quantise(grey: np.ndarray, settings: RenderSettings, rng: np.random.Generator) -> np.ndarray:
+def _quantise(
+    grey: np.ndarray,
+    settings: RenderSettings,
+    rng: np.random.Generator,
+    shading: np.ndarray | None = None,
+    response: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> np.ndarray:
     grey = grey.astype(np.float32)
+    if shading is not None:
+        grey = grey * np.asarray(shading, np.float32)
+    if response is not None:  # a camera response on linear values normalised to [0, 1]
+        lin = np.clip(grey / np.float32(255.0), 0.0, 1.0)
+        grey = np.float32(255.0) * np.asarray(response(lin), np.float32)
     if settings.noise_grey > 0:
         grey += np.float32(settings.noise_grey) * rng.standard_normal(grey.shape, dtype=np.float32)
     if settings.bit_depth == 16:
         return np.clip(np.rint(grey * 257.0), 0, 65535).astype(np.uint16)
     return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
+
+
+def srgb_oetf(L: np.ndarray) -> np.ndarray:
+    """The sRGB encoding of linear values ``L`` in [0, 1]."""
+    L = np.clip(L, 0.0, 1.0)
+    return np.where(L <= 0.0031308, 12.92 * L, 1.055 * np.power(L, 1 / 2.4) - 0.055)
 
 
 def synthesize_mirror_frames(
@@ -193,10 +211,16 @@ def synthesize_mirror_frames(
     *,
     display_images: list[np.ndarray] | None = None,
     scene: Scene | None = None,
+    shading: np.ndarray | None = None,
+    response: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> MirrorFrames:
     """Render the frames the camera captures while the display shows ``display_images``
     (default: the Gray-code frame set of the rig's display), exactly as the ray caster would
-    (see the module doc). The camera sits at the world origin."""
+    (see the module doc). The camera sits at the world origin.
+
+    ``shading`` (H, W), optional: a gain on the linear image (uneven lighting, vignetting);
+    ``response``, optional: the camera response applied to the linear image normalised to
+    [0, 1] (e.g. :func:`srgb_oetf`) before noise and quantisation."""
     rng = rng if rng is not None else np.random.default_rng(0)
     scene = scene or build_mirror_scene(rig)
     disp = next(o for o in scene.objects if isinstance(o, Display))
@@ -248,7 +272,7 @@ def synthesize_mirror_frames(
             delta = np.zeros(ph * ss * pw * ss, np.float32)
             delta[flat] = gain * (disp.emission(val[idx]) - zero)
             grey[r0:r1, c0:c1] += _blur_integrate(delta.reshape(ph * ss, pw * ss), ss, settings.blur_px)
-        frames.append(_quantise(grey, settings, rng))
+        frames.append(_quantise(grey, settings, rng, shading, response))
     return MirrorFrames(frames, rig, settings)
 
 
