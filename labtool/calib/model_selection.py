@@ -5,8 +5,11 @@ thousands of correlated edge points even a spurious term (tangential distortion 
 lens that has none, say) looks significant, while it moves the principal point. Here the views
 are split into folds; each candidate model is fitted to the other folds, then only the poses of
 the held-out views are fitted with that camera held, and their RMS residual scores the model.
-The simplest model is kept unless the next richer one predicts the held-out views better by a
-clear margin (:data:`MIN_GAIN` of the RMS, and two standard errors of the per-view gains).
+Every candidate is scored; the simplest one is kept unless the best one predicts the held-out
+views better by a clear margin (:data:`MIN_GAIN` of the RMS and one standard error of the
+per-view gains, or :data:`CLEAR_GAIN`). Tangential terms are not a refinement of ``k2`` (a lens
+can need ``p1, p2`` and no ``k2``), so the search does not stop at the first model that brings
+nothing.
 
 Model names follow OpenCV's coefficient order: ``k1``, ``k1k2``, ``k1k2p1p2``, ``k1k2k3p1p2``.
 """
@@ -28,8 +31,10 @@ DIST_MODELS: dict[str, tuple[int, bool, bool]] = {
     "k1k2p1p2": (2, True, False),
     "k1k2k3p1p2": (2, True, True),
 }
-# A richer model must lower the held-out RMS by at least this fraction.
+# A richer model must lower the held-out RMS by at least this fraction, and by more than one
+# standard error of the per-view gains unless the gain exceeds CLEAR_GAIN.
 MIN_GAIN = 0.01
+CLEAR_GAIN = 0.05
 
 
 def camera_for_model(camera: CameraModel, model: str) -> CameraModel:
@@ -126,7 +131,7 @@ def select_distortion_model(
     progress: Callable[[str], None] | None = None,
 ) -> tuple[ModelChoice, RefineResult]:
     """The simplest of ``candidates`` (ordered simple to rich) that predicts held-out views as
-    well as the next one; see the module docstring.
+    well as the best of them; see the module docstring.
 
     ``fit_model(name)`` fits the model to all views and returns the fit and the observations it
     used (the same views for every model). Returns the choice and the chosen model's fit.
@@ -151,25 +156,25 @@ def select_distortion_model(
         scores[name] = held_out_scores(fits[name], target, obs, options_for_model(options, name))
         return scores[name]
 
-    chosen = candidates[0]
-    s_cur = score(chosen)
-    reason = f"{chosen}: the richer models do not predict held-out views better"
-    for nxt in candidates[1:]:
-        s_next = score(nxt)
-        gain = s_cur - s_next  # per view, positive when the richer model predicts better
-        ok = np.isfinite(gain)
-        mean_gain = float(np.mean(gain[ok]))
-        se = float(np.std(gain[ok]) / np.sqrt(max(1, ok.sum() - 1)))
-        rel = mean_gain / max(float(np.mean(s_cur[ok])), 1e-9)
-        if rel > MIN_GAIN and mean_gain > 2 * se:
-            chosen, s_cur = nxt, s_next
-            reason = f"{nxt}: predicts held-out views {100 * rel:.1f} % better than the simpler model"
-            continue
-        reason = (
-            f"{chosen}: {nxt} predicts held-out views only {100 * rel:+.1f} % better "
-            f"(needs {100 * MIN_GAIN:.0f} % and 2 standard errors)"
-        )
-        break
+    for name in candidates:
+        score(name)
+    mean = {k: float(np.nanmean(v)) for k, v in scores.items()}
+    best = min(mean, key=mean.get)
+    chosen, reason = best, f"{best}: predicts held-out views best"
+    for name in candidates:
+        if name == best:
+            break
+        loss = scores[name] - scores[best]  # per view, positive when the richer model is better
+        ok = np.isfinite(loss)
+        se = float(np.std(loss[ok]) / np.sqrt(max(1, ok.sum() - 1)))
+        rel = float(np.mean(loss[ok])) / max(mean[best], 1e-9)
+        if rel <= MIN_GAIN or (np.mean(loss[ok]) <= se and rel <= CLEAR_GAIN):
+            chosen = name
+            reason = (
+                f"{name}: {best} predicts held-out views only {100 * rel:+.1f} % better "
+                f"(needs {100 * MIN_GAIN:.0f} % and a standard error, or {100 * CLEAR_GAIN:.0f} %)"
+            )
+            break
     table = {k: float(np.sqrt(np.nanmean(v**2))) for k, v in scores.items()}
     return ModelChoice(chosen, table, reason), fits[chosen]
 
