@@ -100,6 +100,23 @@ def edge_crossings(
 
 
 
+def _bilinear_taps(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The four pixel values (..., 4) around each ``(x, y)`` and their bilinear weights (..., 4),
+    weights NaN outside the image (:func:`sample_bilinear` is ``sum(values * weights)``)."""
+    img = np.asarray(image, float)
+    h, w = img.shape[:2]
+    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
+    xc = np.clip(x, 0, w - 1.000001)
+    yc = np.clip(y, 0, h - 1.000001)
+    x0 = xc.astype(np.intp)
+    y0 = yc.astype(np.intp)
+    a = xc - x0
+    b = yc - y0
+    vals = np.stack([img[y0, x0], img[y0, x0 + 1], img[y0 + 1, x0], img[y0 + 1, x0 + 1]], axis=-1)
+    wts = np.stack([(1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b], axis=-1)
+    return vals, np.where(inside[..., None], wts, np.nan)
+
+
 def _crossing(prof: np.ndarray, ts: np.ndarray, level: np.ndarray) -> np.ndarray:
     """Per row of ``prof`` (N, T), the first upward crossing of ``level`` (N,) nearest the
     profile's centre, interpolated linearly (NaN where there is none)."""
@@ -160,14 +177,19 @@ def estimate_response_gamma(
     """
     ts = np.arange(-half_width, half_width + 1e-9, step)
     P = points[:, None, :] + ts[None, :, None] * normals[:, None, :]
-    prof = sample_bilinear(image, P[..., 0], P[..., 1])
-    good = np.all(np.isfinite(prof), axis=1)
-    prof = np.clip(prof[good], 0.0, None) / 255.0
+    corners, weights = _bilinear_taps(image, P[..., 0], P[..., 1])
+    good = np.all(np.isfinite(weights[..., 0]), axis=1)
+    corners = np.clip(corners[good], 0.0, None) / 255.0
+    weights = weights[good]
+    prof = np.einsum("ntk,ntk->nt", corners, weights)
     if len(prof) < 20:
         return 1.0
 
     def mean_asym(gamma: float) -> float:
-        a = profile_asymmetry(prof**gamma, ts, ASYMMETRY_QUANTILE)
+        # linearise the pixels, then interpolate: a profile interpolated in the encoded image
+        # and linearised afterwards keeps the encoding's straight ramps between pixels
+        lin = np.einsum("ntk,ntk->nt", corners**gamma, weights)
+        a = profile_asymmetry(lin, ts, ASYMMETRY_QUANTILE)
         a = a[np.isfinite(a)]
         if len(a) < 20:
             return float("nan")
