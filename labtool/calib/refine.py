@@ -23,7 +23,7 @@ Brown-Conrady distortion ``(k1, k2, p1, p2, k3)``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -56,8 +56,8 @@ class RefineOptions:
         gamma, JPEG) moves the mid-level crossing of a blurred edge by an amount proportional to
         the blur, the same for every view of one camera (for a power-law response it does not
         depend on the exposure); ``kappa`` absorbs it and stays near 0 for a linear camera. One
-        ``kappa`` per view is nearly degenerate with the view's distance. Points given without a
-        blur width shift by ``kappa`` px.
+        ``kappa`` per view is nearly degenerate with the view's distance. Not estimated when no
+        observation carries blur widths.
     ink_offset: estimate one printed-edge offset (mm, ink grows into the paper when positive)
         for circle targets: a laser printer's ink spread changes the printed radii. ``None``
         (default): wherever it applies (circle edges that are not stroke centre lines). (A regular
@@ -408,6 +408,9 @@ def refine_planar(
     circles = [(np.asarray(c, float), float(r)) for c, r in target.circles]
     polarity = np.array(list(target.circles_polarity) or [1.0] * len(circles), float)
     ink = options.ink_offset is not False and bool(np.any(polarity != 0))
+    if not any(len(s) for o in observations for s in (*o.edge_sigma, *o.circle_sigma)):
+        # no blur widths measured (features from elsewhere): nothing to scale an edge shift by
+        options = replace(options, edge_offset="none")
     pk = _Packing(options, len(observations), ink=ink, hold=hold_camera)
     x = pk.pack(camera, poses)
     history: list[float] = []

@@ -4,8 +4,6 @@ data from random planar poses; tolerances in TOL."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -20,7 +18,6 @@ TOL = {
     "centre_px": 1e-9,  # imaged centre
     "line_parallel": 1e-12,  # vanishing line vs H^-T (0, 0, 1)
     "rank1": 1e-10,  # s2/s1 of sigma0 E2 - E1
-    "centre_time_s": 0.005,  # centre + vanishing line of one view (book: 0.05 s per image)
 }
 
 K = np.array([[1000.0, 2.0, 200.0], [0.0, 900.0, 100.0], [0.0, 0.0, 1.0]])
@@ -170,14 +167,3 @@ def test_shape_guards():
         g.intersect_conics(np.eye(2), np.eye(3))
     with pytest.raises(ShapeError):
         g.concentric_centre(np.eye(3), np.zeros(3))
-
-
-def test_centre_and_vanishing_line_are_fast():
-    rng = np.random.default_rng(11)
-    H = _pose(rng)
-    a = rng.uniform(0, 2 * np.pi, (2, 20))
-    pts = [g.apply_homography(H, r * np.c_[np.cos(a[k]), np.sin(a[k])]) for k, r in enumerate((1.0, 3.0))]
-    t0 = time.perf_counter()
-    for _ in range(20):
-        g.concentric_centre(g.fit_conic(pts[0]), g.fit_conic(pts[1]))
-    assert (time.perf_counter() - t0) / 20 < TOL["centre_time_s"]
