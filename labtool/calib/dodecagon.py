@@ -23,6 +23,10 @@ from .views import (
     restore_input_order,
 )
 
+# Median residual edge asymmetry (px) above which the camera's response is reported as not
+# modelled (power-law responses leave < 0.01 px; a filmic S-curve about 0.1 px).
+ASYMMETRY_WARNING_PX = 0.03
+
 
 def detect_views(
     images: Sequence[np.ndarray],
@@ -79,4 +83,12 @@ def calibrate_dodecagon_images(
     result = calibrate_polygon(
         views, size, circumradius_mm=circumradius_mm, options=options, refine=refine, progress=ref_progress
     )
+    asym = [d.edge_asymmetry_px for d in dets if d.ok and np.isfinite(d.edge_asymmetry_px)]
+    if asym and abs(float(np.median(asym))) > ASYMMETRY_WARNING_PX:
+        result.warnings.append(
+            f"the pattern's edges stay asymmetric after linearising the image ({np.median(asym):+.3f} px "
+            "at the 10/90 % levels): the camera applies a tone curve that is not a power law (an S-curve, "
+            "contrast or sharpening); the calibration may be biased beyond its standard deviations - "
+            "switch the camera to a linear or plain gamma output"
+        )
     return restore_input_order(result, names, [v.name for v in views], rejected)

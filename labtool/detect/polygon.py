@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ImageReadError
 from ..geometry.lines import fit_line, intersect_lines
-from .subpixel import edge_crossings
+from .subpixel import edge_crossings, residual_asymmetry
 
 
 @dataclass(frozen=True)
@@ -72,6 +72,8 @@ class PolygonDetection:
         :func:`labtool.detect.subpixel.edge_crossings`).
     response_gamma: the exponent that linearised the image before the edges were located
         (1.0: linear or not estimated).
+    edge_asymmetry_px: the edges' asymmetry left after linearising
+        (:func:`labtool.detect.subpixel.residual_asymmetry`; near 0 for a power-law response).
     """
 
     ok: bool
@@ -82,6 +84,7 @@ class PolygonDetection:
     side_curvature: np.ndarray = field(default_factory=lambda: np.zeros(0))
     edge_sigma: list[np.ndarray] = field(default_factory=list)
     response_gamma: float = 1.0
+    edge_asymmetry_px: float = float("nan")
 
     def __bool__(self) -> bool:
         return self.ok
@@ -324,13 +327,20 @@ def refine_polygon(
         return PolygonDetection(
             False, f"side {k} is not straight (edge RMS {rms[k]:.2f} px): occluded or creased"
         )
-    return PolygonDetection(True, "", V, edge_points, rms, curvature, edge_sigma, gamma)
+    P, N = _edge_normals(V, edge_points)
+    asym = residual_asymmetry(grey, P, N) if config.linearise else float("nan")
+    return PolygonDetection(True, "", V, edge_points, rms, curvature, edge_sigma, gamma, asym)
 
 
 def _response_gamma(grey: np.ndarray, V: np.ndarray, edge_points: list[np.ndarray]) -> float:
     """The response exponent from the sides' edge points (outward normals, ink to paper)."""
     from .subpixel import estimate_response_gamma
 
+    return estimate_response_gamma(grey, *_edge_normals(V, edge_points))
+
+
+def _edge_normals(V: np.ndarray, edge_points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """All sides' edge points (M, 2) and their outward (ink to paper) unit normals (M, 2)."""
     n = len(V)
     P, N = [], []
     for k, pts in enumerate(edge_points):
@@ -338,7 +348,7 @@ def _response_gamma(grey: np.ndarray, V: np.ndarray, edge_points: list[np.ndarra
         d = d / np.linalg.norm(d)
         P.append(pts)
         N.append(np.broadcast_to(np.array([-d[1], d[0]]), pts.shape))
-    return estimate_response_gamma(grey, np.concatenate(P), np.concatenate(N))
+    return np.concatenate(P), np.concatenate(N)
 
 
 def _radial_vertices(edge_points: list[np.ndarray], shape: tuple[int, ...], V0: np.ndarray):

@@ -209,7 +209,19 @@ def estimate_response_gamma(
     vals = np.array([mean_asym(g) for g in grid])
     falls = np.flatnonzero((vals[:-1] > 0) & (vals[1:] <= 0))
     if len(falls) == 0:
-        return 1.0
+        # no sign change (noise keeps the asymmetry just above 0): the exponent where it is
+        # smallest, if that removes most of it (parabola through the grid minimum)
+        finite = np.isfinite(vals)
+        if not finite.any():
+            return 1.0
+        i = int(np.nanargmin(np.where(finite, np.abs(vals), np.inf)))
+        a_one = abs(mean_asym(1.0))
+        if not abs(vals[i]) < 0.25 * a_one or i in (0, len(grid) - 1):
+            return 1.0
+        y0, y1, y2 = np.abs(vals[i - 1 : i + 2])
+        den = y0 - 2 * y1 + y2
+        shift = 0.5 * (y0 - y2) / den if den > 0 else 0.0
+        return float(grid[i] + np.clip(shift, -1, 1) * (grid[1] - grid[0]))
     lo, hi = float(grid[falls[0]]), float(grid[falls[0] + 1])
     for _ in range(12):
         mid = 0.5 * (lo + hi)
@@ -221,3 +233,27 @@ def estimate_response_gamma(
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+def residual_asymmetry(
+    image: np.ndarray,
+    points: np.ndarray,
+    normals: np.ndarray,
+    gamma: float = 1.0,
+    half_width: float = 6.0,
+    step: float = 0.25,
+) -> float:
+    """Mean asymmetry (px, :func:`profile_asymmetry` at the 10/90 % levels) of the edge profiles
+    through ``points`` (N, 2) along the dark-to-bright ``normals``, after linearising ``image``
+    (0-255 scale) with ``gamma``. Near 0 when the edges are located in linear light; a clearly
+    non-zero value means the camera's response is not a power law (an S-shaped tone curve) and
+    the edge positions may be biased by a fraction of the blur width. NaN without usable
+    profiles."""
+    ts = np.arange(-half_width, half_width + 1e-9, step)
+    P = points[:, None, :] + ts[None, :, None] * normals[:, None, :]
+    corners, weights = _bilinear_taps(image, P[..., 0], P[..., 1])
+    good = np.all(np.isfinite(weights[..., 0]), axis=1)
+    lin = np.einsum("ntk,ntk->nt", (np.clip(corners[good], 0.0, None) / 255.0) ** gamma, weights[good])
+    a = profile_asymmetry(lin, ts, ASYMMETRY_QUANTILE) if len(lin) else np.zeros(0)
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if len(a) >= 20 else float("nan")
