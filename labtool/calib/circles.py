@@ -426,53 +426,24 @@ def rectified_radii(conics: Sequence[np.ndarray], m_J: np.ndarray) -> np.ndarray
     return np.array(out)
 
 
-def identify_intersecting(ellipses: list, edges: Sequence[dict]) -> tuple[list[np.ndarray] | None, str]:
-    """The edge points of the two crossing circles' edges, ordered like ``edges``, or a reason.
+def identify_intersecting_edges(ellipses: list, edges: Sequence[dict]) -> tuple[list | None, str]:
+    """The detected edges of the two crossing circles, ordered like ``edges``, or ``(None, reason)``.
 
-    Edges of one printed circle (one for a disc, two for an outline) form a concentric group;
-    two groups whose outer edges cross in two real points are the pattern (the largest such
-    pair). They are ordered by their radii in the rectified plane, or, for equal radii, left to
-    right in the image (either order is consistent for equal circles).
+    Two curves that cross in two real points with the layout's radii and centre distance (in the
+    plane rectified by their own circular points) are the pattern, the print style (discs or
+    outlines) found from the image; equal circles are ordered left to right in the image (either
+    order is consistent for equal circles). See :func:`labtool.detect.ellipses.match_intersecting`.
     """
-    from ..detect.ellipses import concentric_groups
+    from ..detect.ellipses import match_intersecting
 
-    per_circle: dict[int, list[dict]] = {}
-    for e in edges:
-        per_circle.setdefault(int(e["circle"]), []).append(e)
-    model = [sorted(per_circle[k], key=lambda e: e["radius_mm"]) for k in sorted(per_circle)]
-    sides = [bool(e["dark_inside"]) for e in model[0]]
-    groups = [
-        grp
-        for grp in concentric_groups(ellipses)
-        if len(grp) == len(model[0]) and [ellipses[i].dark_inside for i in grp] == sides
-    ]
-    best = None
-    for a in range(len(groups)):
-        for b in range(a + 1, len(groups)):
-            Ea, Eb = ellipses[groups[a][-1]].conic, ellipses[groups[b][-1]].conic
-            try:
-                cp = intersecting_circular_points(Ea, Eb)
-            except (DegenerateInputError, np.linalg.LinAlgError):
-                continue
-            area = ellipses[groups[a][-1]].area + ellipses[groups[b][-1]].area
-            if best is None or area > best[0]:
-                best = (area, groups[a], groups[b], cp)
-    if best is None:
-        return None, "no two crossing circles found: is the whole pattern in view?"
-    _, ga, gb, cp = best
-    r_model = [m[-1]["radius_mm"] for m in model]
-    if abs(r_model[0] - r_model[1]) < 0.02 * max(r_model):
-        swap = ellipses[ga[-1]].centre[0] > ellipses[gb[-1]].centre[0]
-    else:
-        r_img = rectified_radii([ellipses[ga[-1]].conic, ellipses[gb[-1]].conic], cp.m_J)
-        swap = (r_img[0] > r_img[1]) != (r_model[0] > r_model[1])
-    if swap:
-        ga, gb = gb, ga
-    pts = {}
-    for k, grp in zip(sorted(per_circle), (ga, gb), strict=True):
-        for e, i in zip(model[k], grp, strict=True):
-            pts[edges.index(e)] = ellipses[i].points
-    return [pts[i] for i in range(len(edges))], ""
+    return match_intersecting(ellipses, edges)
+
+
+def identify_intersecting(ellipses: list, edges: Sequence[dict]) -> tuple[list[np.ndarray] | None, str]:
+    """The edge points of the two crossing circles' edges, ordered like ``edges``, or a reason;
+    see :func:`identify_intersecting_edges`."""
+    found, reason = identify_intersecting_edges(ellipses, edges)
+    return (None, reason) if found is None else ([e.points for e in found], "")
 
 
 def calibrate_intersecting_images(
@@ -526,7 +497,7 @@ def calibrate_intersecting_images(
     return calibrate_circle_images(
         images,
         names,
-        lambda ell: identify_intersecting(ell, edges),
+        lambda ell: identify_intersecting_edges(ell, edges),
         solve,
         "intersecting-circles",
         options,

@@ -178,30 +178,25 @@ def calibrate_concentric(
     )
 
 
-def identify_concentric(ellipses: list, edges: Sequence[dict]) -> tuple[list[np.ndarray] | None, str]:
-    """The edge points of the pattern's concentric edges, ordered like ``edges``, or a reason.
+def identify_concentric_edges(ellipses: list, edges: Sequence[dict]) -> tuple[list | None, str]:
+    """The detected edges of the concentric pattern, ordered like ``edges``, or ``(None, reason)``.
 
     ``ellipses``: :class:`labtool.detect.ellipses.DetectedEllipse` list of one image;
-    ``edges``: the layout's ``parameters["edges"]`` (radius and ink side of each edge). The
-    concentric group with as many uninterrupted edges as the pattern, and the same ink sides
-    (inner to outer), is taken; the largest if several.
+    ``edges``: the layout's ``parameters["edges"]`` (radius and ink side of each edge). The print
+    style (annulus, outlines, filled) is found from the image, the radii are the layout's: see
+    :func:`labtool.detect.ellipses.match_concentric` (an outline's two edges come from its
+    stroke's centre line, moved to the edges' printed radii).
     """
-    from ..detect.ellipses import concentric_groups
+    from ..detect.ellipses import match_concentric
 
-    want = sorted(edges, key=lambda e: e["radius_mm"])
-    sides = [bool(e["dark_inside"]) for e in want]
-    closed = [e for e in ellipses if e.coverage_deg >= 300]
-    groups = [grp for grp in concentric_groups(closed) if len(grp) >= 2]
-    if not groups:
-        return None, "no concentric circle edges found: is the whole pattern in view?"
-    for grp in groups:
-        if len(grp) == len(want) and [closed[i].dark_inside for i in grp] == sides:
-            return [closed[i].points for i in grp], ""
-    n = max(map(len, groups))
-    return None, (
-        f"found {n} concentric edges whose ink sides do not match the pattern's {len(want)} "
-        "(partly hidden, blurred, or another pattern style)"
-    )
+    return match_concentric(ellipses, edges)
+
+
+def identify_concentric(ellipses: list, edges: Sequence[dict]) -> tuple[list[np.ndarray] | None, str]:
+    """The edge points of the pattern's concentric edges, ordered like ``edges`` (inner to outer
+    for labtool's layouts), or a reason; see :func:`identify_concentric_edges`."""
+    found, reason = identify_concentric_edges(ellipses, edges)
+    return (None, reason) if found is None else ([e.points for e in found], "")
 
 
 def calibrate_concentric_images(
@@ -235,15 +230,24 @@ def calibrate_concentric_images(
             polarity=polarity,
         )
 
-    return calibrate_circle_images(
-        images, names, lambda ell: identify_concentric(ell, edges), solve, "concentric", options, progress
-    )
+    def identify(ell):
+        return identify_concentric_edges(ell, edges)
+
+    return calibrate_circle_images(images, names, identify, solve, "concentric", options, progress)
+
+
+def _blur_widths(e) -> np.ndarray:
+    """A detected edge's per-point blur widths (px), NaN where it has none."""
+    sigma = np.asarray(getattr(e, "sigma", np.zeros(0)), float)
+    return sigma if len(sigma) == len(e.points) else np.full(len(e.points), np.nan)
 
 
 def calibrate_circle_images(images, names, identify, solve, label, options, progress) -> CalibrationResult:
     """Shared image workflow: detect ellipses, identify the pattern's edges, calibrate, report.
 
-    ``identify(ellipses) -> (edge_points | None, reason)``; ``solve(views, image_size, progress)``.
+    ``identify(ellipses) -> (list[DetectedEllipse] | None, reason)`` (the pattern's edges in the
+    layout's order; their blur widths go with the points, NaN for points moved from a stroke's
+    centre line); ``solve(views, image_size, progress)``.
     Raises :class:`InputError` for mixed image sizes and :class:`DegenerateInputError` (with the
     first reasons) when too few views show the pattern.
     """
@@ -253,11 +257,17 @@ def calibrate_circle_images(images, names, identify, solve, label, options, prog
     for k, (img, name) in enumerate(zip(images, names, strict=True)):
         size = image_size_of(img, name, size)
         det = detect_ellipses(img)
-        pts, reason = identify(det.ellipses) if det.ok else (None, det.reason)
-        if pts is None:
+        found, reason = identify(det.ellipses) if det.ok else (None, det.reason)
+        if found is None:
             rejected.append(ViewReport(name, False, reason))
         else:
-            views.append(CircleView(name, pts))
+            views.append(
+                CircleView(
+                    name,
+                    [e.points for e in found],
+                    edge_sigma=[_blur_widths(e) for e in found],
+                )
+            )
         if progress is not None:
             progress(f"detected {k + 1}/{len(images)}: {name}", 0.5 * (k + 1) / len(images))
     if size is None:

@@ -315,7 +315,8 @@ def _circle_residuals(
     P, vi, ci = stack["P"], stack["vi"], stack["ci"]
     C = np.array([c for c, _ in circles])[ci]
     pol = polarity[ci]
-    rr = np.array([r for _, r in circles])[ci] + pol * ink
+    own = np.isfinite(stack["S"])  # an edge's own measurement, not a moved stroke centre
+    rr = np.array([r for _, r in circles])[ci] + pol * ink * own
     xy = undistort_normalised(cam.pixels_to_normalised(P), cam.dist)
     H = np.concatenate([Rs[:, :, :2], Ts[:, :, None]], axis=2)
     Hinv = np.linalg.inv(H)[vi]
@@ -330,7 +331,7 @@ def _circle_residuals(
     nrm = np.stack([-tang[:, 1], tang[:, 0]], axis=1) / np.hypot(tang[:, 0], tang[:, 1])[:, None]
     sgn = np.where(pol != 0, np.sign(pol), 1.0)
     nrm *= (sgn * np.sign(np.einsum("ij,ij->i", f - c_img, nrm)))[:, None]
-    res = np.einsum("ij,ij->i", P - f, nrm) - kappa[vi] * np.abs(pol) * stack["S"]
+    res = np.einsum("ij,ij->i", P - f, nrm) - kappa[vi] * np.abs(pol) * np.where(own, stack["S"], 0.0)
     return np.split(res, stack["bounds"][1:-1])
 
 
@@ -379,9 +380,11 @@ def _circle_points(obs: TargetObservation, n_circles: int) -> list[np.ndarray]:
 
 
 def _sigmas(given: list[np.ndarray], k: int, n: int) -> np.ndarray:
-    """Blur widths (n,) of the k-th edge, ones when not measured."""
+    """Blur widths (n,) of the k-th edge, ones when none were given; NaN marks points that are
+    not an edge's own measurement (e.g. a stroke's centre line moved to the edge's radius): they
+    take no edge shift and no ink offset."""
     if k < len(given) and len(given[k]) == n:
-        return np.nan_to_num(np.asarray(given[k], float), nan=1.0)
+        return np.asarray(given[k], float)
     return np.ones(n)
 
 
@@ -407,8 +410,12 @@ def refine_planar(
         raise DegenerateInputError(f"{len(poses)} poses for {len(observations)} views")
     circles = [(np.asarray(c, float), float(r)) for c, r in target.circles]
     polarity = np.array(list(target.circles_polarity) or [1.0] * len(circles), float)
-    ink = options.ink_offset is not False and bool(np.any(polarity != 0))
-    if not any(len(s) for o in observations for s in (*o.edge_sigma, *o.circle_sigma)):
+    circle_obs = [_circle_points(o, len(circles)) for o in observations]
+    circle_stack = _stack_circles(observations, circle_obs, len(circles))
+    ink = options.ink_offset is not False and circle_stack["P"] is not None
+    if ink:  # some edge of its own (not a stroke centre) whose printed radius the ink moves
+        ink = bool(np.any((polarity[circle_stack["ci"]] != 0) & np.isfinite(circle_stack["S"])))
+    if not any(np.isfinite(s).any() for o in observations for s in (*o.edge_sigma, *o.circle_sigma)):
         # no blur widths measured (features from elsewhere): nothing to scale an edge shift by
         options = replace(options, edge_offset="none")
     pk = _Packing(options, len(observations), ink=ink, hold=hold_camera)
@@ -420,8 +427,6 @@ def refine_planar(
     # Residuals of view v depend on the globals and on pose v only: a forward-difference
     # Jacobian needs one evaluation per global parameter and one per pose parameter for all
     # the views together.
-    circle_obs = [_circle_points(o, len(circles)) for o in observations]
-    circle_stack = _stack_circles(observations, circle_obs, len(circles))
     use_vertices = [
         options.vertices_with_edges or not any(len(e) for e in o.edge_points) for o in observations
     ]
@@ -488,7 +493,7 @@ def refine_planar(
             nrm = np.stack([-tang[:, 1], tang[:, 0]], axis=1) / np.hypot(tang[:, 0], tang[:, 1])[:, None]
             # orient each normal from ink to paper: away from the imaged target centre
             nrm *= side_pol * np.sign(np.einsum("ij,ij->i", f - q_centre[vi], nrm))[:, None]
-            all_res = np.einsum("ij,ij->i", P - f, nrm) - kappa[vi] * cache["S"]
+            all_res = np.einsum("ij,ij->i", P - f, nrm) - kappa[vi] * np.nan_to_num(cache["S"], nan=0.0)
             side_res = np.split(all_res, cache["bounds"][1:-1])
         circle_res = _circle_residuals(cam, Rs, Ts, circles, polarity, ink, kappa, circle_stack)
         out, detail = [], []

@@ -1,25 +1,35 @@
 """Find the edges of printed circles (imaged as ellipses) with sub-pixel edge points and conic fits.
 
 Works on labtool's circle patterns and on other printed circle targets: filled discs, rings and
-outlines (any stroke wide enough to show two edges, about 1.5 px or more in the image), any
-radii, dark ink on a light background, crossing or nested.
+outlines (strokes down to about 2 px wide in the image), any radii, dark ink on a light
+background, crossing or nested. Thresholds are fractions of the image's own range, so 8-bit,
+12/16-bit, float and colour input behave alike (:func:`labtool.detect.polygon.to_grey`).
 
 Pipeline:
 
 1. threshold at the mid grey level -> contours of every dark region and of every hole;
 2. split each contour into arcs at its corners (where two circles' edges meet: an abrupt turn
-   of the contour's tangent), drop a few pixels at each end (ambiguous near a crossing), and
-   note each arc's polarity (ink on the concave side or not);
+   of the contour's tangent; an arc that still fits no single ellipse is cut again at its
+   sharpest turn, for shallow or blurred crossings), drop a few pixels at each end (ambiguous
+   near a crossing), and note each arc's polarity (ink on the concave side or not);
 3. group arcs of the same polarity lying on one ellipse (the longest arcs first, then every arc
    whose points fit the group's conic), which reassembles a circle cut by a crossing;
-4. per group, sub-pixel edge points on profiles across the edge along the conic's normal
-   (:func:`labtool.detect.subpixel.edge_crossings`, the profile length limited by the ink
-   and paper widths so a thin stroke's other edge stays out), and a robust conic fit to those
-   edge points (not to blob centroids: unbiased under perspective); the fit residual is kept.
+4. per group, sub-pixel edge points on profiles across the edge along the conic's normal (the
+   profile limited by the narrowest ink and paper widths so a thin stroke's other edge stays
+   out), the blur's curvature shift undone, and a robust conic fit to those edge points (not to
+   blob centroids: unbiased under perspective);
+5. the camera's response estimated from the symmetry of the wide edges (filled shapes) and, if
+   it is not linear, step 4 repeated in linear light (where a symmetric blur leaves the
+   mid-level on the edge);
+6. beside an edge whose ink is a thin band with paper beyond (an outline), the stroke's centre
+   line: the centroid of each profile's darkness across the stroke, reported as an ellipse with
+   ``stroke_px > 0`` (the image of the printed circle at the stroke's middle radius).
 
-Pattern-level helpers identify the ellipses of the book's two patterns and order them:
-:func:`find_concentric` (inner to outer) and :func:`find_intersecting`.
-Conventions: pixels with centres at integer coordinates; conics as :mod:`labtool.geometry.conics`.
+Pattern-level matching (:func:`match_concentric`, :func:`match_intersecting`, used by
+``labtool.calib``'s ``identify_*`` functions) finds the layout's circles among the edges and
+stroke centre lines by their proportions, whatever the print style, and gives each layout edge
+its points. Conventions: pixels with centres at integer coordinates; conics as
+:mod:`labtool.geometry.conics`.
 """
 
 from __future__ import annotations
@@ -38,39 +48,63 @@ from .subpixel import sample_bilinear
 class EllipseDetectorConfig:
     """Detector settings.
 
-    min_axis_px: ellipses with a smaller semi-minor axis are ignored.
-    min_contrast: grey levels between ink and paper.
+    min_axis_px: ellipses with a smaller semi-minor axis are ignored ("too small").
+    min_contrast: an edge profile is used when its ink-paper step is at least this fraction of
+        the image's range (1st to 99th percentile): relative, so dim, bright, 8/12/16-bit and
+        float images behave alike.
+    min_range_noise: the image's range must exceed this many standard deviations of its pixel
+        noise, else it has "no contrast".
     corner_deg: a contour turning by more than this within a few pixels has a corner there.
     corner_clearance_px: contour points this close to a corner are dropped.
     min_arc_px: shorter arcs are ignored.
+    arc_fit_px: an arc whose pixel points do not fit one ellipse (median distance) within this is
+        split again at its sharpest turn (a weak corner: a shallow crossing, or blur).
     group_tol_px: an arc joins a group if its points lie this close (median) to the group's conic.
     max_rms_px: edges whose sub-pixel conic-fit residual exceeds this are rejected (lens
         distortion bends large circles away from a conic, so keep this loose).
     min_coverage_deg: edges seen over a smaller angle about their centre are rejected.
     border_px: contour points this close to the image border are ignored.
+    max_stroke_frac: a band of ink narrower than this fraction of its edge's semi-minor axis,
+        with paper beyond it, is a stroke (an outline): its centre line is reported as well.
+    linearise: estimate the camera's response from the symmetry of the filled shapes' edges
+        (:func:`labtool.detect.subpixel.estimate_response_gamma`) and locate the edges in
+        linear light, where a symmetric blur leaves the mid-level on the edge.
     """
 
     min_axis_px: float = 8.0
-    min_contrast: float = 25.0
+    min_contrast: float = 0.2
+    min_range_noise: float = 8.0
     corner_deg: float = 25.0
     corner_clearance_px: float = 5.0
     min_arc_px: float = 25.0
+    arc_fit_px: float = 0.8
     group_tol_px: float = 1.5
     max_rms_px: float = 1.0
     min_coverage_deg: float = 100.0
     border_px: int = 3
+    max_stroke_frac: float = 0.2
+    linearise: bool = True
 
 
 @dataclass
 class DetectedEllipse:
-    """One circle edge seen as an ellipse.
+    """One circle edge, or one stroke's centre line, seen as an ellipse.
 
     conic: (3, 3) unit-Frobenius, interior negative. points: (M, 2) sub-pixel edge points (px).
     rms_px: RMS geometric (Sampson) distance of ``points`` to ``conic``.
-    dark_inside: True if the ink is inside the edge (a disc's edge, a ring's outer edge).
+    dark_inside: True if the ink is inside the edge (a disc's edge, a ring's outer edge); for a
+        stroke (``stroke_px > 0``) True: the ink lies on the curve, paper on both sides.
     centre (2,), axes (a >= b) px, angle rad: the ellipse's parameters (its centre is *not* the
     imaged circle centre under perspective). coverage_deg: angular span of the points about
     the centre (360 for an uninterrupted edge).
+    sigma: (M,) per point, the edge's blur width in px (the Gaussian width whose slope matches
+        the profile's, :func:`labtool.detect.subpixel.edge_crossings`); NaN where unknown (the
+        points of a stroke's centre line).
+    stroke_px: 0 for an edge; for an outline's stroke, its median width in the image (px), and
+        ``points`` lie on the stroke's centre line: the centre of its (symmetric) darkness
+        profile, which neither a monotonic response nor a symmetric blur moves, so it is the
+        image of the printed circle at the stroke's nominal (middle) radius.
+    cut_by_border: part of the ellipse lies outside the image (or within ``border_px`` of it).
     """
 
     conic: np.ndarray
@@ -81,10 +115,17 @@ class DetectedEllipse:
     axes: tuple[float, float]
     angle: float
     coverage_deg: float
+    sigma: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stroke_px: float = 0.0
+    cut_by_border: bool = False
 
     @property
     def area(self) -> float:
         return float(np.pi * self.axes[0] * self.axes[1])
+
+    @property
+    def is_stroke(self) -> bool:
+        return self.stroke_px > 0
 
 
 @dataclass
@@ -102,31 +143,173 @@ class EllipseDetection:
 def detect_ellipses(
     image: np.ndarray, config: EllipseDetectorConfig = EllipseDetectorConfig()
 ) -> EllipseDetection:
-    """Detect ellipse edges in ``image`` (grey or colour, any integer or float type)."""
+    """Detect ellipse edges and outline strokes in ``image`` (grey or colour, any integer or
+    float type; see :func:`labtool.detect.polygon.to_grey`)."""
     import cv2
 
     grey = to_grey(image)
     lo, hi = np.percentile(grey, [1, 99])
-    if hi - lo < config.min_contrast:
-        return EllipseDetection(False, f"no pattern: the image has no contrast (grey {lo:.0f}-{hi:.0f})")
+    noise = _noise_sigma(grey)
+    if hi - lo <= max(config.min_range_noise * noise, 1e-6 * max(abs(hi), 1.0)):
+        return EllipseDetection(
+            False, f"no pattern: the image has no contrast (grey {lo:.3g}-{hi:.3g} of 255, noise {noise:.2g})"
+        )
+    contrast = config.min_contrast * (hi - lo)
     mask = (grey < lo + 0.5 * (hi - lo)).astype(np.uint8)
     contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     arcs: list[_Arc] = []
     min_len = 2 * np.pi * config.min_axis_px
+    n_small = 0
     for c in contours:
         if len(c) >= min_len:
             arcs.extend(_split_arcs(c[:, 0, :].astype(float), mask, config))
-    found = []
-    for group in _group_arcs(arcs, config):
-        e = _refine(grey, mask, group, config)
-        if e is not None:
-            found.append(e)
+        elif len(c) >= 0.5 * min_len:
+            n_small += 1
+    groups = _group_arcs(arcs, config)
+    stats = {"small": 0, "weak": 0}
+    first = [_refine(grey, mask, grp, config, contrast, stats) for grp in groups]
+    gamma = 1.0
+    if config.linearise:
+        gamma = _response_gamma(grey, [r for r in first if r is not None])
+        if gamma != 1.0:
+            grey = 255.0 * _linearise_unit(np.clip(grey, 0.0, None) / 255.0, gamma)
+            stats = {"small": 0, "weak": 0}
+            first = [_refine(grey, mask, grp, config, contrast, stats) for grp in groups]
+    found = [r[0] for r in first if r is not None]
+    strokes = []
+    for r in first:
+        if r is not None:
+            st = _stroke(grey, mask, r, config, contrast)
+            if st is not None:
+                strokes.append(st)
+    found.extend(_merge_strokes(strokes, config))
+    h, w = grey.shape
+    for e in found:
+        e.cut_by_border = _cut_by_border(e.conic, (w, h), config.border_px + 1)
     found.sort(key=lambda e: -e.area)
     if not found:
+        if stats["small"] or (n_small and not groups):
+            return EllipseDetection(False, "the pattern is too small in the image: move closer or zoom in")
+        if stats["weak"]:
+            return EllipseDetection(
+                False, "circle edges too blurred or too faint to locate: focus, hold still, light the pattern"
+            )
         return EllipseDetection(
             False, "no circle edges found: no dark disc, ring or outline on a light background"
         )
     return EllipseDetection(True, "", found)
+
+
+def _noise_sigma(grey: np.ndarray) -> float:
+    """Robust pixel-noise standard deviation (MAD of neighbouring-pixel differences)."""
+    d = np.diff(grey[:, ::2], axis=1)
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2))
+
+
+def _cut_by_border(E: np.ndarray, size: tuple[int, int], margin: float) -> bool:
+    w, h = size
+    pts = g.sample_ellipse(E, np.linspace(0, 2 * np.pi, 180, endpoint=False))
+    return bool(
+        np.any(
+            (pts[:, 0] < margin)
+            | (pts[:, 1] < margin)
+            | (pts[:, 0] > w - 1 - margin)
+            | (pts[:, 1] > h - 1 - margin)
+        )
+    )
+
+
+def _linearise_unit(x: np.ndarray, response: float) -> np.ndarray:
+    """Linear light from values ``x`` in [0, 1] under the response exponent."""
+    return x**response
+
+
+def _response_gamma(grey: np.ndarray, refined: list, chunk: int = 8, bounds=(0.6, 3.2)) -> float:
+    """The camera's response from the edges with wide ink and paper on both sides: an exponent
+    (1.0: linear).
+
+    As :func:`labtool.detect.subpixel.estimate_response_gamma` (the exponent that makes the
+    linearised edge profiles odd-symmetric, at the 10/90 % levels), but the asymmetry is measured
+    on the means of ``chunk`` neighbouring profiles along an edge, each centred on its own edge
+    point: single profiles cross the 90 % level early on the noisier (shot-noise) paper side,
+    which biases their asymmetry by about 0.02 px, enough to pull the exponent of a sharp edge
+    from 1 to 0.8 or from 2.2 to 1.7. Returns 1.0 when the image's own asymmetry is within 3
+    standard errors of zero or does not fall through zero over ``bounds``.
+    """
+    from scipy.spatial import cKDTree
+
+    from .subpixel import ASYMMETRY_QUANTILE, _bilinear_taps, profile_asymmetry
+
+    ts = np.arange(-6.0, 6.0 + 1e-9, 0.25)
+    chunks = []
+    for e, info in refined:
+        wide = (info["ink_w"] >= 6) & (info["paper_w"] >= 6)
+        if wide.sum() < chunk:
+            continue
+        # Profiles through the detected points themselves would sit at the pixel phases where
+        # the contour passes, which biases their asymmetry (about -0.02 px: an exponent of 0.8
+        # on a linear camera); take points on the fitted conic at uniformly spread angles, kept
+        # where a wide detected point is within 1.5 px (not across gaps or thin parts).
+        n_s = int(np.clip(np.pi * (e.axes[0] + e.axes[1]), 64, 4000))
+        t = 2 * np.pi * (np.arange(n_s) + 0.5) / n_s
+        S = g.sample_ellipse(e.conic, t)
+        d, j = cKDTree(e.points).query(S)
+        sel = (d < 1.5) & wide[j]
+        pts, nrm = (
+            S[sel],
+            _normals(e.conic, S[sel])
+            * np.sign(np.sum(_normals(e.conic, S[sel]) * info["nrm"][j[sel]], axis=1))[:, None],
+        )
+        P = pts[:, None, :] + ts[None, :, None] * nrm[:, None, :]
+        # the four pixels around each sample and their weights: the pixels are linearised, then
+        # interpolated (an encoded image's bilinear ramps would hide part of the asymmetry)
+        vals, wts = _bilinear_taps(grey, P[..., 0], P[..., 1])
+        n = (len(P) // chunk) * chunk
+        chunks.append(
+            (
+                (np.clip(vals[:n], 0.0, None) / 255.0).reshape(-1, chunk, len(ts), 4),
+                wts[:n].reshape(-1, chunk, len(ts), 4),
+            )
+        )
+    if not chunks:
+        return 1.0
+    tap_v = np.concatenate([c[0] for c in chunks])
+    tap_w = np.concatenate([c[1] for c in chunks])
+    good = np.all(np.isfinite(tap_w), axis=(1, 2, 3))
+    tap_v, tap_w = tap_v[good], tap_w[good]
+    if len(tap_v) < 10:
+        return 1.0
+
+    def asym(gamma) -> np.ndarray:
+        lin = np.einsum("nctk,nctk->nct", _linearise_unit(tap_v, gamma), tap_w)
+        a = profile_asymmetry(lin.mean(axis=1), ts, ASYMMETRY_QUANTILE)
+        return a[np.isfinite(a)]
+
+    def mean_asym(gamma: float) -> float:
+        a = asym(gamma)
+        if len(a) < 10:
+            return float("nan")
+        med = np.median(a)
+        mad = 1.4826 * np.median(np.abs(a - med)) + 1e-6
+        return float(np.mean(a[np.abs(a - med) < 4 * mad]))
+
+    a1 = asym(1.0)
+    if len(a1) < 10 or abs(np.mean(a1)) < 3 * np.std(a1) / np.sqrt(len(a1)):
+        return 1.0
+    grid = np.arange(bounds[0], bounds[1] + 1e-9, 0.1)
+    vals = np.array([mean_asym(x) for x in grid])
+    falls = np.flatnonzero((vals[:-1] > 0) & (vals[1:] <= 0))
+    if len(falls) == 0:
+        return 1.0
+    lo, hi = float(grid[falls[0]]), float(grid[falls[0] + 1])
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        a_mid = mean_asym(mid)
+        if not np.isfinite(a_mid):
+            return 1.0
+        lo, hi = (mid, hi) if a_mid > 0 else (lo, mid)
+    gamma = 0.5 * (lo + hi)
+    return 1.0 if abs(gamma - 1.0) < 0.15 else gamma
 
 
 @dataclass
@@ -173,10 +356,37 @@ def _split_arcs(pts: np.ndarray, mask: np.ndarray, config: EllipseDetectorConfig
     out = []
     for i0, i1 in runs:
         idx = np.arange(i0, i1) % n
-        if len(idx) < config.min_arc_px:
-            continue
-        out.append(_Arc(pts[idx], bool(np.mean(ink_concave[idx]) > 0.5)))
+        for sub in _split_to_fit(pts, idx, dev, config):
+            out.append(_Arc(pts[sub], bool(np.mean(ink_concave[sub]) > 0.5)))
     return out
+
+
+def _split_to_fit(
+    pts: np.ndarray, idx: np.ndarray, dev: np.ndarray, config, depth: int = 0
+) -> list[np.ndarray]:
+    """Pieces of the arc ``pts[idx]`` that each fit one ellipse: an arc that does not is cut at
+    its sharpest turn (a corner too weak for ``corner_deg``: a shallow crossing, or blur)."""
+    if len(idx) < config.min_arc_px:
+        return []
+    try:
+        E = g.fit_conic(pts[idx])
+        fits = (
+            g.is_ellipse(E) and float(np.median(np.abs(g.sampson_distance(E, pts[idx])))) < config.arc_fit_px
+        )
+    except (DegenerateInputError, np.linalg.LinAlgError):
+        fits = False
+    if fits:
+        return [idx]
+    if depth >= 4:
+        return []
+    r = int(np.ceil(config.corner_clearance_px))
+    inner = np.arange(r + 2, len(idx) - r - 2)
+    if len(inner) == 0:
+        return []
+    k = int(inner[np.argmax(dev[idx[inner]])])
+    return _split_to_fit(pts, idx[: k - r], dev, config, depth + 1) + _split_to_fit(
+        pts, idx[k + r + 1 :], dev, config, depth + 1
+    )
 
 
 def _smooth_closed(pts: np.ndarray, sigma: float) -> np.ndarray:
@@ -242,8 +452,10 @@ def _group_arcs(arcs: list[_Arc], config: EllipseDetectorConfig) -> list[tuple[n
     return groups
 
 
-def _run_length(mask: np.ndarray, pts: np.ndarray, dirs: np.ndarray, want_ink: bool, reach: int = 8) -> float:
-    """Median number of pixels from ``pts`` along ``dirs`` that stay ink (or paper)."""
+def _run_lengths(
+    mask: np.ndarray, pts: np.ndarray, dirs: np.ndarray, want_ink: bool, reach: int
+) -> np.ndarray:
+    """Per point, the number of pixels from ``pts`` along ``dirs`` that stay ink (or paper)."""
     h, w = mask.shape
     count = np.zeros(len(pts))
     alive = np.ones(len(pts), bool)
@@ -254,11 +466,19 @@ def _run_length(mask: np.ndarray, pts: np.ndarray, dirs: np.ndarray, want_ink: b
         val[inside] = (mask[q[inside, 1], q[inside, 0]] > 0) == want_ink
         alive &= val
         count += alive
-    return float(np.median(count))
+    return count
 
 
-def _refine(grey, mask, group, config) -> DetectedEllipse | None:
-    """Sub-pixel edge points along the group's conic normals and a robust conic fit to them."""
+def _normals(E: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    grad = (np.c_[pts, np.ones(len(pts))] @ E)[:, :2]
+    return grad / np.linalg.norm(grad, axis=1, keepdims=True)
+
+
+def _refine(grey, mask, group, config, contrast, stats) -> tuple[DetectedEllipse, dict] | None:
+    """Sub-pixel edge points along the group's conic normals and a robust conic fit to them.
+
+    Returns the edge and, per point, its normal from ink to paper and the ink and paper widths
+    (px, from the mask) beside it; None if the group is no usable edge (``stats`` counts why)."""
     pts, dark_inside = group
     try:
         E = g.fit_conic(pts)
@@ -268,28 +488,31 @@ def _refine(grey, mask, group, config) -> DetectedEllipse | None:
         return None
     centre, a, b, _ = g.ellipse_parameters(E)
     if b < config.min_axis_px:
+        stats["small"] += 1
         return None
     sample = pts
     for _ in range(2):
-        m = np.c_[sample, np.ones(len(sample))]
-        grad = (m @ E)[:, :2]
-        out = grad / np.linalg.norm(grad, axis=1, keepdims=True)  # outward normals
+        out = _normals(E, sample)
         nrm = out if dark_inside else -out  # from ink to paper
         # project the samples onto the current conic (one Newton step along the normal)
         sample = sample - g.sampson_distance(E, sample)[:, None] * out
-        ink_w = _run_length(mask, sample - 0.5 * nrm, -nrm, True)
-        paper_w = _run_length(mask, sample + 0.5 * nrm, nrm, False)
+        # the narrow end of each side (a stroke is thinner where it is foreshortened)
+        ink_w = float(np.percentile(_run_lengths(mask, sample - 0.5 * nrm, -nrm, True, 8), 10))
+        paper_w = float(np.percentile(_run_lengths(mask, sample + 0.5 * nrm, nrm, False, 8), 10))
         dk = float(np.clip(ink_w, 1.0, 6.0))
         br = float(np.clip(paper_w, 1.0, 6.0))
-        off, ok, sigma = _edge_offsets(grey, sample, nrm, dk, br, config.min_contrast, return_blur=True)
+        off, ok, sigma = _edge_offsets(grey, sample, nrm, dk, br, contrast, return_blur=True)
         if ok.sum() < 12:
+            stats["weak"] += 1
             return None
         edge = sample[ok] + off[ok][:, None] * nrm[ok]
-        edge = _unbend(E, edge, float(np.nanmedian(sigma[ok])))
+        sig = sigma[ok]
+        edge = _unbend(E, edge, float(np.nanmedian(sig)))
         E, keep = _robust_fit(edge)
         if E is None:
             return None
         sample = edge[keep]
+        sig = sig[keep]
     edge = sample
     d = g.sampson_distance(E, edge)
     rms = float(np.sqrt(np.mean(d**2)))
@@ -297,9 +520,101 @@ def _refine(grey, mask, group, config) -> DetectedEllipse | None:
         return None
     centre, a, b, angle = g.ellipse_parameters(E)
     coverage = _coverage(E, edge)
-    if b < config.min_axis_px or coverage < config.min_coverage_deg:
+    if b < config.min_axis_px:
+        stats["small"] += 1
         return None
-    return DetectedEllipse(E, edge, rms, dark_inside, centre, (a, b), angle, coverage)
+    if coverage < config.min_coverage_deg:
+        return None
+    out = _normals(E, edge)
+    nrm = out if dark_inside else -out
+    reach = int(np.clip(np.ceil(config.max_stroke_frac * b) + 2, 8, 60))
+    info = {
+        "nrm": nrm,
+        "ink_w": _run_lengths(mask, edge - 0.5 * nrm, -nrm, True, reach),
+        "paper_w": _run_lengths(mask, edge + 0.5 * nrm, nrm, False, 8),
+        "reach": reach,
+    }
+    return DetectedEllipse(
+        E, edge, rms, dark_inside, centre, (a, b), angle, coverage, np.asarray(sig, float)
+    ), info
+
+
+def _stroke(grey, mask, refined, config, contrast) -> DetectedEllipse | None:
+    """The centre line of the stroke beside an edge, if the ink there is a thin band with paper
+    beyond it (an outline): per edge point, the centroid of the darkness profile across the
+    stroke (above the straight paper baseline through the profile's ends), recentred until it
+    stays put. The profile of a straight stroke is symmetric about its centre whatever the
+    (symmetric) blur and the (monotonic) response, so the centroid is unbiased by either."""
+    e, info = refined
+    b = e.axes[1]
+    ink_w, reach = info["ink_w"], info["reach"]
+    thin = (ink_w >= 1) & (ink_w < reach)
+    if thin.mean() < 0.6 or np.median(ink_w[thin]) > config.max_stroke_frac * b:
+        return None
+    pts, nrm = e.points[thin], -info["nrm"][thin]  # into the ink
+    width = ink_w[thin]
+    sig = e.sigma[thin] if len(e.sigma) == len(e.points) else np.full(len(pts), 1.0)
+    sig = np.where(np.isfinite(sig), np.clip(sig, 0.5, 4.0), 1.0)
+    centre = pts + (0.5 * width)[:, None] * nrm
+    half = 0.5 * width + 2.5 * sig + 1.5
+    u = np.linspace(-1.0, 1.0, 41)  # profile coordinates in units of ``half``
+    ok = np.zeros(len(pts), bool)
+    for _ in range(4):
+        T = u[None, :] * half[:, None]
+        P = centre[:, None, :] + T[..., None] * nrm[:, None, :]
+        prof = sample_bilinear(grey, P[..., 0], P[..., 1])
+        end0, end1 = prof[:, :3].mean(axis=1), prof[:, -3:].mean(axis=1)
+        base = end0[:, None] + (end1 - end0)[:, None] * (u[None, :] + 1) / 2
+        dark = base - prof
+        mass = dark.sum(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shift = (dark * T).sum(axis=1) / mass
+        depth = np.nanmax(dark, axis=1)
+        ok = (
+            np.isfinite(shift)
+            & (depth > contrast)
+            & (np.abs(end1 - end0) < 0.5 * depth)
+            & (np.abs(shift) < 0.5 * half)
+        )
+        centre = centre + np.where(ok, shift, 0.0)[:, None] * nrm
+        if np.all(np.abs(shift[ok]) < 0.005):
+            break
+    if ok.sum() < 12:
+        return None
+    E, keep = _robust_fit(centre[ok])
+    if E is None:
+        return None
+    pts = centre[ok][keep]
+    d = g.sampson_distance(E, pts)
+    rms = float(np.sqrt(np.mean(d**2)))
+    if rms > config.max_rms_px:
+        return None
+    c, a, bb, angle = g.ellipse_parameters(E)
+    coverage = _coverage(E, pts)
+    if bb < config.min_axis_px or coverage < config.min_coverage_deg:
+        return None
+    sw = float(np.median(width[ok][keep]))
+    return DetectedEllipse(
+        E, pts, rms, True, c, (a, bb), angle, coverage, np.full(len(pts), np.nan), max(sw, 0.5)
+    )
+
+
+def _merge_strokes(strokes: list[DetectedEllipse], config) -> list[DetectedEllipse]:
+    """One centre line per stroke: of the centre lines found from its two edges, the one with
+    more points (not both: their profiles overlap, so their points are not independent)."""
+    out: list[DetectedEllipse] = []
+    for s in sorted(strokes, key=lambda e: -len(e.points)):
+        for o in out:
+            tol = max(1.5, 0.5 * o.stroke_px)
+            if (
+                np.linalg.norm(s.centre - o.centre) < tol
+                and abs(s.axes[0] - o.axes[0]) < tol
+                and abs(s.axes[1] - o.axes[1]) < tol
+            ):  # the same stroke seen from its other edge: keep the fuller one (``o``)
+                break
+        else:
+            out.append(s)
+    return out
 
 
 def _unbend(E: np.ndarray, edge: np.ndarray, sigma: float) -> np.ndarray:
@@ -445,3 +760,255 @@ def concentric_groups(ellipses: list[DetectedEllipse], max_split: float = 0.05) 
     for i in order:
         groups.setdefault(root(i), []).append(i)
     return sorted(groups.values(), key=lambda grp: (-len(grp), -ellipses[grp[-1]].area))
+
+
+# --- matching detected curves to a circle layout --------------------------------------------
+
+
+def _layout_circles(edges) -> list[dict]:
+    """Per printed circle of a layout's ``edges``: its edge indices, radii, ink sides and nominal
+    (middle) radius: the disc's or ring edge's radius for one edge, the stroke's middle for two."""
+    per: dict[int, list[int]] = {}
+    for k, e in enumerate(edges):
+        per.setdefault(int(e.get("circle", k)), []).append(k)
+    out = []
+    for c in sorted(per):
+        idx = per[c]
+        radii = [float(edges[k]["radius_mm"]) for k in idx]
+        out.append(
+            {
+                "edges": idx,
+                "radii": radii,
+                "sides": [bool(edges[k]["dark_inside"]) for k in idx],
+                "nominal": float(np.mean(radii)),
+                "centre": np.asarray(edges[idx[0]]["centre_mm"], float),
+                "outline": len(idx) == 2,
+            }
+        )
+    return out
+
+
+def _stroke_edges(ellipses: list[DetectedEllipse]) -> set[int]:
+    """Indices of the edges that bound a detected stroke (the stroke's centre line stands for them)."""
+    out = set()
+    strokes = [s for s in ellipses if s.is_stroke]
+    for i, e in enumerate(ellipses):
+        if e.is_stroke:
+            continue
+        for s in strokes:
+            tol = s.stroke_px + 3.0
+            if (
+                np.linalg.norm(e.centre - s.centre) < tol
+                and abs(e.axes[0] - s.axes[0]) < tol
+                and abs(e.axes[1] - s.axes[1]) < tol
+            ):
+                out.add(i)
+                break
+    return out
+
+
+def _candidates(
+    ellipses: list[DetectedEllipse], circle: dict, skip: set[int]
+) -> list[tuple[int, float, int]]:
+    """(ellipse index, printed radius of the curve if it images ``circle``, style penalty) for
+    every detected curve that could be that circle: a stroke is an outline at its middle radius;
+    a filled shape's edge is the circle's edge of the same ink side, or (another style printed)
+    the circle's nominal radius."""
+    out = []
+    for i, e in enumerate(ellipses):
+        if i in skip:
+            continue
+        if e.is_stroke:
+            out.append((i, circle["nominal"], 0 if circle["outline"] else 1))
+        elif not circle["outline"] and e.dark_inside in circle["sides"]:
+            out.append((i, circle["radii"][circle["sides"].index(e.dark_inside)], 0))
+        else:
+            out.append((i, circle["nominal"], 1))
+    return out
+
+
+def _rectifier(m_J: np.ndarray, c_img: np.ndarray) -> np.ndarray:
+    """A plane-to-image homography up to a similarity, from the imaged circular point ``m_J`` and
+    a point ``c_img`` (homogeneous) off the vanishing line."""
+    H = np.column_stack([m_J.real, m_J.imag, c_img / np.linalg.norm(c_img)])
+    return H / np.linalg.norm(H)
+
+
+def _rectified_circle(E: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, float]:
+    C = H.T @ np.asarray(E, float) @ H
+    C = C / (0.5 * (C[0, 0] + C[1, 1]))
+    x0, y0 = -C[0, 2], -C[1, 2]
+    return np.array([x0, y0]), float(np.sqrt(max(x0 * x0 + y0 * y0 - C[2, 2], 0.0)))
+
+
+def _offset_points(e: DetectedEllipse, H: np.ndarray, delta_mm: float, radius_mm: float) -> np.ndarray:
+    """``e``'s points moved to the image of the concentric circle ``delta_mm`` larger (the curve
+    being the image of a circle of ``radius_mm``): radially in the rectified plane ``H``."""
+    if delta_mm == 0:
+        return e.points
+    c, rho = _rectified_circle(e.conic, H)
+    q = np.c_[e.points, np.ones(len(e.points))] @ np.linalg.inv(H).T
+    q = q[:, :2] / q[:, 2:]
+    d = q - c
+    r = np.linalg.norm(d, axis=1, keepdims=True)
+    q2 = c + d * (1 + delta_mm * (rho / radius_mm) / r)
+    p = np.c_[q2, np.ones(len(q2))] @ H.T
+    return p[:, :2] / p[:, 2:]
+
+
+def _edges_from_match(ellipses, circles, chosen, H, n_edges) -> list[DetectedEllipse]:
+    """Per layout edge, a :class:`DetectedEllipse` on that edge: the matched curve itself when it
+    is that edge, else the curve's points moved to the edge's radius (a stroke's two edges, or
+    another print style's)."""
+    out: list[DetectedEllipse | None] = [None] * n_edges
+    for circle, (i, radius) in zip(circles, chosen, strict=True):
+        e = ellipses[i]
+        for k, r_edge, side in zip(circle["edges"], circle["radii"], circle["sides"], strict=True):
+            delta = r_edge - radius
+            if abs(delta) < 1e-9 and not e.is_stroke:
+                out[k] = e
+                continue
+            pts = _offset_points(e, H, delta, radius)
+            try:
+                E = g.fit_conic(pts)
+            except DegenerateInputError:
+                E = e.conic
+            centre, a, b, angle = g.ellipse_parameters(E)
+            d = g.sampson_distance(E, pts)
+            out[k] = DetectedEllipse(
+                E,
+                pts,
+                float(np.sqrt(np.mean(d**2))),
+                side,
+                centre,
+                (a, b),
+                angle,
+                e.coverage_deg,
+                np.asarray(e.sigma, float),
+                0.0,
+                e.cut_by_border,
+            )
+    return out  # type: ignore[return-value]
+
+
+def _absence_reason(ellipses: list[DetectedEllipse], what: str) -> str:
+    if any(e.cut_by_border for e in ellipses):
+        return f"the pattern is cut by the image border: no {what} found whole"
+    if any(e.coverage_deg < 300 and not e.cut_by_border for e in ellipses):
+        return f"no {what} found: the pattern is partly hidden (occluded)"
+    return f"no {what} found: is the whole pattern in view?"
+
+
+def match_concentric(
+    ellipses: list[DetectedEllipse], edges, ratio_tol: float = 0.06, max_split: float = 0.05
+) -> tuple[list[DetectedEllipse] | None, str]:
+    """The detected curves of a concentric layout's ``edges`` (its ``parameters["edges"]``), in
+    that order, or ``(None, reason)``. The print style comes from the image: any two nested,
+    concentric curves (filled shapes' edges or strokes' centre lines) whose radii, measured in the
+    plane rectified by the pair's own circular points, have the layout's ratio; a stroke stands
+    for the two edges of an outline, whose points are the centre line's moved out and in by half
+    the printed stroke (in the rectified plane, so exactly on the edges' images). Both curves must
+    be seen over at least 300 degrees."""
+    from ..geometry.conic_pencil import concentric_centre
+
+    circles = _layout_circles(edges)
+    if len(circles) != 2:
+        return None, "the layout is not two concentric circles"
+    skip = _stroke_edges(ellipses)
+    cand = [_candidates(ellipses, c, skip) for c in circles]
+    best = None
+    for i, ri, pi in cand[0]:
+        for j, rj, pj in cand[1]:
+            if i == j:
+                continue
+            ei, ej = ellipses[i], ellipses[j]
+            if ei.area >= ej.area:
+                continue
+            ci = np.r_[ei.centre, 1.0]
+            if ci @ ej.conic @ ci >= 0:
+                continue
+            try:
+                sol = concentric_centre(ei.conic, ej.conic)
+                if sol.split > max_split:
+                    continue
+                c = np.r_[sol.centre, 1.0]
+                m1, _, disc = g.intersect_line_conic(sol.vanishing_line, ej.conic)
+                if disc >= 0:
+                    continue
+                H = _rectifier(m1, c)
+                _, rho_i = _rectified_circle(ei.conic, H)
+                _, rho_j = _rectified_circle(ej.conic, H)
+            except (DegenerateInputError, np.linalg.LinAlgError, ValueError):
+                continue
+            if rho_i <= 0:
+                continue
+            err = abs(np.log((rho_j / rho_i) / (rj / ri)))
+            if err > ratio_tol:
+                continue
+            score = (pi + pj, -(ei.area + ej.area))
+            if best is None or score < best[0]:
+                best = (score, [(i, ri), (j, rj)], H)
+    if best is None:
+        return None, _absence_reason(ellipses, "two concentric circles of the pattern's radii")
+    _, chosen, H = best
+    used = [ellipses[i] for i, _ in chosen]
+    if any(e.coverage_deg < 300 for e in used):
+        if any(e.cut_by_border for e in used):
+            return None, "the pattern is cut by the image border"
+        return None, "the pattern is partly hidden (occluded): its circles are not seen whole"
+    return _edges_from_match(ellipses, circles, chosen, H, len(edges)), ""
+
+
+def match_intersecting(
+    ellipses: list[DetectedEllipse], edges, tol: float = 0.08
+) -> tuple[list[DetectedEllipse] | None, str]:
+    """The detected curves of an intersecting-circles layout's ``edges``, in that order, or
+    ``(None, reason)``. Two curves (discs' edges or strokes' centre lines, the style from the
+    image) that cross in two real points and whose radii and centre distance in the plane
+    rectified by their circular points have the layout's proportions; equal circles are taken
+    left to right in the image. Outline edges come from the strokes as in :func:`match_concentric`."""
+    from ..calib.circles import intersecting_circular_points
+
+    circles = _layout_circles(edges)
+    if len(circles) != 2:
+        return None, "the layout is not two crossing circles"
+    skip = _stroke_edges(ellipses)
+    cand = [_candidates(ellipses, c, skip) for c in circles]
+    d_model = float(np.linalg.norm(circles[0]["centre"] - circles[1]["centre"]))
+    equal = abs(circles[0]["nominal"] - circles[1]["nominal"]) < 0.02 * max(c["nominal"] for c in circles)
+    best = None
+    for i, ri, pi in cand[0]:
+        for j, rj, pj in cand[1]:
+            if i == j:
+                continue
+            ei, ej = ellipses[i], ellipses[j]
+            if equal and ei.centre[0] > ej.centre[0]:
+                continue
+            try:
+                cp = intersecting_circular_points(ei.conic, ej.conic)
+                c = np.linalg.solve(ei.conic, cp.vanishing_line)
+                H = _rectifier(cp.m_J, c)
+                ci, rho_i = _rectified_circle(ei.conic, H)
+                cj, rho_j = _rectified_circle(ej.conic, H)
+            except (DegenerateInputError, np.linalg.LinAlgError, ValueError):
+                continue
+            if rho_i <= 0:
+                continue
+            err = max(
+                abs(np.log((rho_j / rho_i) / (rj / ri))),
+                abs(np.log(max(np.linalg.norm(ci - cj), 1e-12) / rho_i / (d_model / ri))),
+            )
+            if err > tol:
+                continue
+            score = (pi + pj, err > 0.5 * tol, -(ei.area + ej.area))
+            if best is None or score < best[0]:
+                best = (score, [(i, ri), (j, rj)], H)
+    if best is None:
+        return None, _absence_reason(ellipses, "two crossing circles of the pattern's proportions")
+    _, chosen, H = best
+    used = [ellipses[i] for i, _ in chosen]
+    if any(e.cut_by_border for e in used):
+        return None, "the pattern is cut by the image border"
+    if any(e.coverage_deg < 180 for e in used):
+        return None, "the pattern is partly hidden (occluded): its circles are not seen whole"
+    return _edges_from_match(ellipses, circles, chosen, H, len(edges)), ""
