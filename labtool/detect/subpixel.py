@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 
-def sample_bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a greyscale ``image`` (H, W) at ``(x, y)`` px; NaN outside the image."""
-    img = np.asarray(image)
-    h, w = img.shape[:2]
+def _bilinear_cells(shape: tuple[int, ...], x, y):
+    """For positions ``(x, y)`` px in an image of ``shape``: inside mask, the top-left pixel
+    ``(x0, y0)`` of each one's 2x2 cell and the fractions ``(a, b)`` within it."""
+    h, w = shape[:2]
     x = np.asarray(x, float)
     y = np.asarray(y, float)
     inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
@@ -22,8 +22,13 @@ def sample_bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarr
     yc = np.clip(y, 0, h - 1.000001)
     x0 = xc.astype(np.intp)
     y0 = yc.astype(np.intp)
-    a = xc - x0
-    b = yc - y0
+    return inside, x0, y0, xc - x0, yc - y0
+
+
+def sample_bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a greyscale ``image`` (H, W) at ``(x, y)`` px; NaN outside the image."""
+    img = np.asarray(image)
+    inside, x0, y0, a, b = _bilinear_cells(img.shape, x, y)
     f = img.astype(np.float64, copy=False) if img.dtype != np.float64 else img
     v = (
         f[y0, x0] * (1 - a) * (1 - b)
@@ -104,14 +109,7 @@ def _bilinear_taps(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.
     """The four pixel values (..., 4) around each ``(x, y)`` and their bilinear weights (..., 4),
     weights NaN outside the image (:func:`sample_bilinear` is ``sum(values * weights)``)."""
     img = np.asarray(image, float)
-    h, w = img.shape[:2]
-    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
-    xc = np.clip(x, 0, w - 1.000001)
-    yc = np.clip(y, 0, h - 1.000001)
-    x0 = xc.astype(np.intp)
-    y0 = yc.astype(np.intp)
-    a = xc - x0
-    b = yc - y0
+    inside, x0, y0, a, b = _bilinear_cells(img.shape, x, y)
     vals = np.stack([img[y0, x0], img[y0, x0 + 1], img[y0 + 1, x0], img[y0 + 1, x0 + 1]], axis=-1)
     wts = np.stack([(1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b], axis=-1)
     return vals, np.where(inside[..., None], wts, np.nan)
