@@ -238,7 +238,7 @@ def _response_gamma(grey: np.ndarray, refined: list, chunk: int = 8, bounds=(0.6
     """
     from scipy.spatial import cKDTree
 
-    from .subpixel import ASYMMETRY_QUANTILE, _bilinear_taps, profile_asymmetry
+    from .subpixel import ASYMMETRY_QUANTILE, _bilinear_taps, asymmetry_root, profile_asymmetry
 
     ts = np.arange(-6.0, 6.0 + 1e-9, 0.25)
     chunks = []
@@ -296,19 +296,7 @@ def _response_gamma(grey: np.ndarray, refined: list, chunk: int = 8, bounds=(0.6
     a1 = asym(1.0)
     if len(a1) < 10 or abs(np.mean(a1)) < 3 * np.std(a1) / np.sqrt(len(a1)):
         return 1.0
-    grid = np.arange(bounds[0], bounds[1] + 1e-9, 0.1)
-    vals = np.array([mean_asym(x) for x in grid])
-    falls = np.flatnonzero((vals[:-1] > 0) & (vals[1:] <= 0))
-    if len(falls) == 0:
-        return 1.0
-    lo, hi = float(grid[falls[0]]), float(grid[falls[0] + 1])
-    for _ in range(12):
-        mid = 0.5 * (lo + hi)
-        a_mid = mean_asym(mid)
-        if not np.isfinite(a_mid):
-            return 1.0
-        lo, hi = (mid, hi) if a_mid > 0 else (lo, mid)
-    gamma = 0.5 * (lo + hi)
+    gamma = asymmetry_root(mean_asym, bounds, touching=False)
     return 1.0 if abs(gamma - 1.0) < 0.15 else gamma
 
 

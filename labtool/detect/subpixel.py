@@ -8,6 +8,8 @@ dark and bright plateaus: for a straight edge blurred by any symmetric point-spr
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 
@@ -201,16 +203,24 @@ def estimate_response_gamma(
     a1 = a1[np.isfinite(a1)]
     if len(a1) < 20 or abs(np.mean(a1)) < 3 * np.std(a1) / np.sqrt(len(a1) / 3):
         return 1.0
-    # The asymmetry falls through zero at the response's exponent; far beyond it, where the
-    # ink's level is crushed to black, it can rise again, so take the first falling zero on a grid.
+    return asymmetry_root(mean_asym, bounds, touching=True)
+
+
+def asymmetry_root(
+    mean_asym: Callable[[float], float], bounds: tuple[float, float], *, touching: bool
+) -> float:
+    """The response exponent where ``mean_asym(gamma)`` (px) first falls through zero on a
+    0.1-step grid over ``bounds``, refined by bisection; 1.0 if it never does (or turns NaN).
+    The asymmetry falls through zero at the response's exponent; far beyond it, where the ink's
+    level is crushed to black, it can rise again, hence the first falling zero. ``touching``:
+    where there is no sign change (noise keeps the asymmetry just above 0), take the exponent
+    where it is smallest if that removes most of it (parabola through the grid minimum)."""
     grid = np.arange(bounds[0], bounds[1] + 1e-9, 0.1)
     vals = np.array([mean_asym(g) for g in grid])
     falls = np.flatnonzero((vals[:-1] > 0) & (vals[1:] <= 0))
     if len(falls) == 0:
-        # no sign change (noise keeps the asymmetry just above 0): the exponent where it is
-        # smallest, if that removes most of it (parabola through the grid minimum)
         finite = np.isfinite(vals)
-        if not finite.any():
+        if not touching or not finite.any():
             return 1.0
         i = int(np.nanargmin(np.where(finite, np.abs(vals), np.inf)))
         a_one = abs(mean_asym(1.0))
