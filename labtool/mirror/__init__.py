@@ -5,7 +5,8 @@
 Modules: :mod:`~labtool.mirror.annular` (frames to pose), :mod:`~labtool.mirror.solve`
 (features to pose), :mod:`~labtool.mirror.plane` (mirror plane), :mod:`~labtool.mirror.pnp`
 (virtual display and reflection), :mod:`~labtool.mirror.rims` and :mod:`~labtool.mirror.lines`
-(feature detection), :mod:`~labtool.mirror.errors`.
+(feature detection), :mod:`~labtool.mirror.response` (the camera response from the frame set),
+:mod:`~labtool.mirror.errors`.
 """
 
 from .annular import PlacementCheck, check_mirror_placement, solve_display_pose

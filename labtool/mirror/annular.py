@@ -7,7 +7,11 @@ lying on a board with two orthogonal printed lines.
 - :func:`check_mirror_placement`: the live check while placing the mirror (rims, lines, pose
   angle; not ok past 60 degrees).
 - :func:`solve_display_pose`: the whole calibration from the frame set (black, white, Gray-code
-  column then row bits each followed by its inverse; :mod:`labtool.structured.graycode`).
+  column then row bits each followed by its inverse; :mod:`labtool.structured.graycode`). The
+  camera's response exponent is estimated from the frame set itself
+  (:func:`labtool.mirror.response.estimate_response_from_frames`) and the mirror rims are
+  located in linear light; the Gray-code bits (a pattern against its inverse) and the printed
+  lines' centres (symmetric strokes) do not move under a monotonic response.
 
 Result: ``X_cam = R X_display + T`` (mm); the display frame has its origin at the top-left
 pixel, x along the columns, y along the rows, pixel (m, n) at (m p, n p, 0), 0-based.
@@ -15,6 +19,7 @@ pixel, x along the columns, y along the rows, pixel (m, n) at (m p, n p, 0), 0-b
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
@@ -26,6 +31,7 @@ from ..models.camera import CameraModel
 from ..structured import graycode
 from .errors import DisplayNotVisible, InsufficientCorrespondences, MirrorCalibrationError
 from .lines import BoardLine, detect_lines
+from .response import estimate_response_from_frames
 from .rims import RimDetection, annulus_mask, detect_rims
 from .solve import DisplayMirrorResult, MirrorPlane, SolveOptions, estimate_mirror_plane, solve_from_features
 
@@ -67,19 +73,23 @@ def check_mirror_placement(
     camera: CameraModel,
     radii: tuple[float, float],
     options: SolveOptions = SolveOptions(),
+    *,
+    response_gamma: float = 1.0,
 ) -> PlacementCheck:
     """Check a live frame (display black) while the operator places the mirror.
 
     Detects both rims and the board lines, solves and disambiguates the mirror plane and
     measures the pose angle. Never raises a calibration error: a problem comes back as
     ``ok=False`` with the error's message as ``reason`` (so a live view can show it), as does a
-    pose angle above ``options.max_pose_angle_deg``.
+    pose angle above ``options.max_pose_angle_deg``. ``response_gamma``: the camera's response
+    exponent if known (a single black frame does not fix it; the rims of an sRGB camera then
+    come out about 0.6 px towards the mirror, which tilts the normal by 0.05-0.2 degree).
     """
     grey = _check_image(camera, image)
     rims = None
     lines: list[BoardLine] = []
     try:
-        rims = detect_rims(grey, camera)
+        rims = detect_rims(grey, camera, response_gamma=response_gamma)
         lines = detect_lines(grey, rims, camera)
         plane = estimate_mirror_plane(
             camera,
@@ -126,6 +136,11 @@ def solve_display_pose(
     display_size : ``(W, H)`` display pixels; pitch_mm : display pixel pitch.
     min_decoded_pixels : fewer decoded camera pixels raise :class:`InsufficientCorrespondences`.
 
+    The result's ``extra`` holds ``response_gamma`` (the camera response exponent estimated from
+    the frames; 1.0 when it could not be, with a warning) and ``response_residual`` (the
+    complement mismatch left, see :class:`~labtool.mirror.response.ResponseEstimate`; None when
+    not measured).
+
     Raises the typed errors of :mod:`labtool.mirror.errors` (and :class:`InputError` for a frame
     set of the wrong length or size).
     """
@@ -137,7 +152,8 @@ def solve_display_pose(
             advice="check --display and that the folder holds the whole scan",
         )
     black = _check_image(camera, frames[0])
-    rims = detect_rims(black, camera)
+    response = estimate_response_from_frames(frames)
+    rims = detect_rims(black, camera, response_gamma=response.gamma)
     lines = detect_lines(black, rims, camera)
     plane = estimate_mirror_plane(
         camera, rims.outer.points, rims.inner.points, [ln.points for ln in lines], radii, options
@@ -159,6 +175,12 @@ def solve_display_pose(
             f"only {dec.n_valid} camera pixels decoded in the mirror (need {min_decoded_pixels})",
             advice="increase the display brightness or exposure, keep everything still during the scan",
         )
+    if response.reason:  # said only now: a display that does not show has its own error
+        warnings.warn(
+            f"the camera response was not estimated ({response.reason}): the mirror rims are located "
+            "in the grey levels as they are, which biases them unless the camera is linear",
+            stacklevel=2,
+        )
     corr = graycode.correspondences(dec)
     result = solve_from_features(
         camera, None, None, None, corr.display_px, corr.image_px, radii, pitch_mm, options, plane=plane
@@ -175,6 +197,8 @@ def solve_display_pose(
             "lines_px": [ln.line.tolist() for ln in lines],
             "line_lengths_px": [ln.length_px for ln in lines],
             "rim_points": [len(rims.outer.points), len(rims.inner.points)],
+            "response_gamma": response.gamma,
+            "response_residual": response.residual if np.isfinite(response.residual) else None,
         }
     )
     return result

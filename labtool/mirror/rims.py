@@ -7,6 +7,17 @@ the ellipse normals at about one per pixel of perimeter -> the mid-level crossin
 profile (:func:`labtool.detect.subpixel.edge_crossings`) -> robust conic fit. A rim whose edge
 is missing over an arc (occluded, cut by the border) raises :class:`RimOccluded`.
 
+Edges in linear light. The mid-level crossing lies on a blurred edge only when the image is
+linear in the light: a compressive camera response (sRGB, gamma 2.2, most webcams and JPEGs)
+moves it towards the dark side by a fraction of the blur width, here towards the black mirror on
+both rims (the outer rim shrinks, the inner one grows: about 0.6 px at 0.7 px blur; on the
+simulated lab at 1280x960 under sRGB that put the mirror 0.6-1.7 mm too far away and the display
+2-4.5 mm off). Given the camera's response
+exponent (``response_gamma``, estimated from the Gray-code frames by
+:func:`labtool.mirror.response.estimate_response_from_frames`), the rims are located once in the
+grey levels as they are and then again, from there, in the linearised image
+``255 (grey / 255) ** gamma``, where a symmetric blur leaves the mid-level on the edge.
+
 Pixel coordinates: raw image pixels (pixel centres at integers). Conics fitted to the edge
 points are given both in raw pixels (for masks) and undistorted (for the geometry).
 """
@@ -23,6 +34,7 @@ from ..geometry.conics import ellipse_parameters, is_ellipse, sample_ellipse, sa
 from ..models.camera import CameraModel
 from .errors import MirrorNotFound, RimOccluded
 from .plane import fit_rim_conic
+from .response import linearise
 
 
 @dataclass
@@ -41,11 +53,23 @@ class Rim:
 
 @dataclass
 class RimDetection:
-    """The outer and inner rims and the grey level used to separate mirror and board."""
+    """The outer and inner rims and the grey level used to separate mirror and board.
+
+    response_gamma: the exponent that linearised the image (``255 (grey / 255) ** gamma`` on the
+    0-255 scale of :func:`~labtool.detect.polygon.to_grey`) before the rims were located; 1.0: as
+    is.
+    """
 
     outer: Rim
     inner: Rim
     level: float
+    response_gamma: float = 1.0
+
+
+# Least mirror-board step of a rim profile, as a fraction of the image's range (1st to 99th
+# percentile): relative, so any bit depth and the linearised image behave alike (about 15 grey
+# levels on the simulated lab's 8-bit frames).
+PROFILE_CONTRAST = 0.07
 
 
 def _contour_ellipse(pts: np.ndarray) -> tuple[np.ndarray, float] | None:
@@ -71,9 +95,16 @@ def _undistort(camera: CameraModel | None, p: np.ndarray) -> np.ndarray:
 
 
 def _subpixel_rim(
-    grey: np.ndarray, E: np.ndarray, inward_bright: bool, camera: CameraModel | None, name: str
+    grey: np.ndarray,
+    E: np.ndarray,
+    inward_bright: bool,
+    camera: CameraModel | None,
+    name: str,
+    min_contrast: float,
 ) -> Rim:
-    """Sub-pixel edge points of the rim near the coarse conic ``E`` (raw px)."""
+    """Sub-pixel edge points of the rim near the coarse conic ``E`` (raw px); ``inward_bright``:
+    the bright side is towards the ellipse's centre (the inner rim); ``min_contrast``: least
+    profile step in ``grey``'s units."""
     h, w = grey.shape
     centre, _, b, _ = ellipse_parameters(E)
     pts0 = sample_ellipse(E, np.linspace(0, 2 * np.pi, 720, endpoint=False))
@@ -88,7 +119,7 @@ def _subpixel_rim(
         nrm = hom[:, :2] / np.linalg.norm(hom[:, :2], axis=1, keepdims=True)
         out = np.sign(np.sum((pts - centre) * nrm, axis=1))[:, None] * nrm  # outward normals
         nrm = -out if inward_bright else out
-        off, ok = edge_crossings(grey, pts, nrm, half_width=half, step=0.25, min_contrast=15.0)
+        off, ok = edge_crossings(grey, pts, nrm, half_width=half, step=0.25, min_contrast=min_contrast)
         ok &= np.abs(off) < half - 1.0
         edge = pts + off[:, None] * nrm
         if ok.sum() < 20:
@@ -128,9 +159,18 @@ def _subpixel_rim(
 
 
 def detect_rims(
-    image: np.ndarray, camera: CameraModel | None = None, *, min_radius_px: float = 12.0
+    image: np.ndarray,
+    camera: CameraModel | None = None,
+    *,
+    min_radius_px: float = 12.0,
+    response_gamma: float = 1.0,
 ) -> RimDetection:
     """Find the annular mirror's outer and inner rim in the black frame ``image`` (H, W).
+
+    ``response_gamma``: the camera's response exponent (1.0: linear); other values locate the
+    edges again in the linearised image (see the module doc). Estimate it from the frame set
+    with :func:`labtool.mirror.response.estimate_response_from_frames`; the detector cannot
+    estimate it from the black frame alone.
 
     Raises :class:`MirrorNotFound` when no dark ring with an elliptical hole is found and
     :class:`RimOccluded` when a rim is cut by the border, occluded or partly missing.
@@ -185,9 +225,16 @@ def detect_rims(
             advice="put the platter on the bright board in view, the display black, and check the exposure",
         )
     _, E_out, E_in = best
-    outer = _subpixel_rim(grey, E_out, False, camera, "outer")
-    inner = _subpixel_rim(grey, E_in, True, camera, "inner")
-    return RimDetection(outer, inner, float(level))
+    min_contrast = PROFILE_CONTRAST * float(hi - lo)
+    outer = _subpixel_rim(grey, E_out, False, camera, "outer", min_contrast)
+    inner = _subpixel_rim(grey, E_in, True, camera, "inner", min_contrast)
+    gamma = float(response_gamma)
+    if gamma != 1.0:
+        lin = linearise(grey, gamma)
+        min_contrast = PROFILE_CONTRAST * float(np.ptp(np.percentile(lin, [1, 99])))
+        outer = _subpixel_rim(lin, outer.E, False, camera, "outer", min_contrast)
+        inner = _subpixel_rim(lin, inner.E, True, camera, "inner", min_contrast)
+    return RimDetection(outer, inner, float(level), gamma)
 
 
 def annulus_mask(rims: RimDetection, shape: tuple[int, int], margin_px: float = 2.0) -> np.ndarray:

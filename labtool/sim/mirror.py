@@ -123,6 +123,20 @@ def cross_segments(
     return np.array([[p1 - s * u1, p1 + s * u1], [p2 - s * u2, p2 + s * u2]])
 
 
+def plus_segments(
+    angle_deg: float = 0.0, centre_mm: tuple[float, float] = (75.0, 70.0), half_length_mm: float = 70.0
+) -> np.ndarray:
+    """Two orthogonal strokes crossing at their middles (a '+') beside a mirror at the origin,
+    (2, 2, 2) mm: with ``u1`` at ``angle_deg`` to the x axis and ``u2`` at 90 degrees to it, the
+    crossing lies at ``centre_mm[0] u1 + centre_mm[1] u2`` and each stroke runs
+    ``half_length_mm`` either side of it (along ``u1``, then along ``u2``)."""
+    R = _rot(np.radians(angle_deg))
+    u1, u2 = R[:, 0], R[:, 1]
+    c = centre_mm[0] * u1 + centre_mm[1] * u2
+    s = half_length_mm
+    return np.array([[c - s * u1, c + s * u1], [c - s * u2, c + s * u2]])
+
+
 def square_segments(
     side_mm: float = 200.0, angle_deg: float = 0.0, gap_mm: float = 12.0, clear_radius_mm: float = 60.0
 ) -> np.ndarray:

@@ -20,7 +20,7 @@ optical blur, pixel integration, noise and quantisation as :func:`labtool.sim.re
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -221,6 +221,25 @@ def synthesize_mirror_frames(
     ``shading`` (H, W), optional: a gain on the linear image (uneven lighting, vignetting);
     ``response``, optional: the camera response applied to the linear image normalised to
     [0, 1] (e.g. :func:`srgb_oetf`) before noise and quantisation."""
+    return synthesize_mirror_frame_sets(
+        rig, settings, rng, [response], display_images=display_images, scene=scene, shading=shading
+    )[0]
+
+
+def synthesize_mirror_frame_sets(
+    rig: MirrorRig,
+    settings: RenderSettings = RenderSettings(),
+    rng: np.random.Generator | None = None,
+    responses: Sequence[Callable[[np.ndarray], np.ndarray] | None] = (None,),
+    *,
+    display_images: list[np.ndarray] | None = None,
+    scene: Scene | None = None,
+    shading: np.ndarray | None = None,
+) -> list[MirrorFrames]:
+    """:func:`synthesize_mirror_frames` under several camera ``responses`` at the cost of one
+    render: the same scene, sub-sample jitter, blur and shading (the linear image is shared),
+    each response's frames with their own noise draw. Returns one :class:`MirrorFrames` per
+    response, in order (``None``: linear)."""
     rng = rng if rng is not None else np.random.default_rng(0)
     scene = scene or build_mirror_scene(rig)
     disp = next(o for o in scene.objects if isinstance(o, Display))
@@ -262,7 +281,7 @@ def synthesize_mirror_frames(
         sr, sc = np.divmod(s_, ss)
         flat = ((pr[pix] - r0) * ss + sr) * (pw * ss) + (pc[pix] - c0) * ss + sc
     images = display_images if display_images is not None else graycode.patterns(*rig.display_size)
-    frames = []
+    frames: list[list[np.ndarray]] = [[] for _ in responses]
     zero = disp.emission(0.0)
     for img in images:
         grey = base.copy()
@@ -272,8 +291,9 @@ def synthesize_mirror_frames(
             delta = np.zeros(ph * ss * pw * ss, np.float32)
             delta[flat] = gain * (disp.emission(val[idx]) - zero)
             grey[r0:r1, c0:c1] += _blur_integrate(delta.reshape(ph * ss, pw * ss), ss, settings.blur_px)
-        frames.append(_quantise(grey, settings, rng, shading, response))
-    return MirrorFrames(frames, rig, settings)
+        for out, response in zip(frames, responses, strict=True):
+            out.append(_quantise(grey, settings, rng, shading, response))
+    return [MirrorFrames(f, rig, settings) for f in frames]
 
 
 def render_mirror_frames(
