@@ -59,6 +59,12 @@ class SessionError(InputError):
     """A session folder is missing, incomplete or inconsistent."""
 
 
+class RecordingError(SessionError):
+    """The session's Rerun recording could not be written: the store holds data the recorder cannot
+    read (the message names the file), or the file system refused the ``.rrd``. The session's
+    results are untouched; a run whose recording failed ends ``failed``, not ``done``."""
+
+
 # ---------------------------------------------------------------------------------------------
 # Calibration: the input was readable but does not determine the answer.
 

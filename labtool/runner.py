@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import LabtoolError, SessionError
+from .errors import LabtoolError, RecordingError, SessionError
 from .recipe import Engine, Recipe, load_recipe, parse_recipe
 from .recipe import events as ev
 from .recipe.context import Answerer
@@ -45,7 +45,9 @@ class RunPlan:
 @dataclass
 class RunOutcome:
     """How a run ended: the final event, the engine's error (``fail`` only) and the recording
-    (None when not written; ``recording_error`` says why if writing it failed)."""
+    (None when not written). A run whose steps all succeeded but whose recording failed ends
+    ``fail`` with a :class:`~labtool.errors.RecordingError`; for a run that failed or stopped
+    earlier, ``recording_error`` says why the recording of what it captured was not written."""
 
     stop: ev.RunStop
     error: LabtoolError | None
@@ -133,7 +135,9 @@ def run_recipe(
     ``devices`` is a closed DeviceSet (default :func:`build_run_devices`); it is opened here and
     always closed again. ``on_devices(devs)`` is called once they are open (e.g. so a frontend can
     stop the rig). A device that fails to open ends the run as ``fail`` with that error, like any
-    failing step. The recording is regenerated from the store at the end (``record``).
+    failing step. The recording is regenerated from the store at the end (``record``): for a run
+    whose steps all succeeded as its last part (the session is ``done`` only if it is written),
+    for a failed or stopped run afterwards (a failure is only reported in ``recording_error``).
     """
     try:
         devs = devices if devices is not None else build_run_devices(plan)
@@ -142,6 +146,13 @@ def run_recipe(
         build_error = exc
     else:
         build_error = None
+    written: list[Path] = []
+
+    def finish() -> None:
+        from .record import write_recording
+
+        written.append(write_recording(plan.session.root))
+
     engine = Engine(
         plan.recipe,
         plan.session,
@@ -150,6 +161,7 @@ def run_recipe(
         cancel=cancel,
         subscribers=subscribers,
         resumed=plan.resumed,
+        finish=finish if record else None,
     )
     if build_error is not None:
         return _failed_to_open(engine, build_error)
@@ -163,15 +175,45 @@ def run_recipe(
         stop = engine.run()
     finally:
         devs.close()
-    outcome = RunOutcome(stop, engine.error)
-    if record:
-        try:
+    outcome = RunOutcome(stop, engine.error, recording=written[0] if written else None)
+    if record and stop.exit_status != "success" and not isinstance(engine.error, RecordingError):
+        try:  # the view of what was captured before the run failed or stopped
             from .record import write_recording
 
             outcome.recording = write_recording(plan.session.root)
-        except (LabtoolError, OSError) as exc:
+        except LabtoolError as exc:
             outcome.recording_error = str(exc)
     return outcome
+
+
+def record_session(root: str | Path) -> Path:
+    """(Re)write the recording of the session at ``root``; returns its path.
+
+    A session whose steps all ran but whose recording failed was left ``failed``; once its
+    recording is written it is marked ``done``. Raises :class:`~labtool.errors.SessionError`
+    (not a session) or :class:`~labtool.errors.RecordingError`.
+    """
+    from .record import write_recording
+
+    session = Session.open(root)
+    repair = session.data.get("status") == "failed" and _all_steps_done(session)
+    if repair:
+        session.set_status("done")  # before writing: the recording shows the session as it is
+    try:
+        return write_recording(session.root)
+    except LabtoolError as exc:
+        if repair:
+            session.set_status("failed", str(exc))
+        raise
+
+
+def _all_steps_done(session: Session) -> bool:
+    """Every step of the session's recipe is ``done`` in its store."""
+    try:
+        recipe = parse_recipe(session.recipe_text, str(session.root / "recipe.toml"))
+    except LabtoolError:
+        return False
+    return all(session.step_state(st.id).get("state") == "done" for st in recipe.steps)
 
 
 def _failed_to_open(engine: Engine, exc: LabtoolError) -> RunOutcome:

@@ -21,6 +21,7 @@ from .calibrate import calibrate_app
 from .calibrate_mirror import register as register_mirror
 from .devices import devices_app
 from .pattern import pattern_app
+from .recipes import register as register_recipes
 from .review import register as register_review
 from .run import register as register_run
 from .sim import sim_app
@@ -43,6 +44,7 @@ register_mirror(calibrate_app)
 app.add_typer(sim_app, name="sim")
 app.add_typer(devices_app, name="devices")
 register_run(app)
+register_recipes(app)
 register_review(app)
 register_tui(app)
 register_undistort(app)

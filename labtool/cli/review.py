@@ -26,8 +26,9 @@ from ._common import reports_errors
 VIEWER_START_CHECK_S = 3.0
 """How long ``review`` watches a freshly started native viewer for an immediate failure (s)."""
 
-SessionArg = Annotated[Path, typer.Argument(help="A session folder (created by `labtool run`).",
-                                            show_default=False)]
+SessionArg = Annotated[
+    Path, typer.Argument(help="A session folder (created by `labtool run`).", show_default=False)
+]
 
 
 def _rerun_executable() -> Path:
@@ -50,32 +51,40 @@ def _ensure_recording(session: Path) -> tuple[Path, bool]:
 
     Raises :class:`labtool.errors.SessionError` if ``session`` is not a session folder.
     """
-    from ..record import RECORDING_FILE, write_recording
+    from ..record import RECORDING_FILE
+    from ..runner import record_session
     from ..session import Session
 
     root = Session.open(session).root.resolve()
     rrd = root / RECORDING_FILE
     if rrd.is_file():
         return rrd, False
-    return write_recording(root), True
+    return record_session(root), True
 
 
-def view_instructions(rrd: Path, port: int = 9090, *,
-                      reason: str = "no display here (neither DISPLAY nor WAYLAND_DISPLAY is set)") -> str:
+def view_instructions(
+    rrd: Path,
+    port: int = 9090,
+    *,
+    reason: str = "no display here (neither DISPLAY nor WAYLAND_DISPLAY is set)",
+) -> str:
     """How to view ``rrd`` without a local viewer window (printed by ``review``)."""
     grpc = port + 1
-    return "\n".join([
-        f"The viewer was not opened: {reason}. To view the recording:",
-        "  * in a browser, served from this machine (bound to 127.0.0.1 only):",
-        f"      labtool review {rrd.parent} --web --port {port}",
-        "    which runs",
-        f"      rerun --serve-web --bind 127.0.0.1 --web-viewer-port {port} --port {grpc} {rrd}",
-        f"    then open http://127.0.0.1:{port} (rerun prints the exact URL). Over SSH, forward both ports:",
-        f"      ssh -L {port}:127.0.0.1:{port} -L {grpc}:127.0.0.1:{grpc} THIS-HOST",
-        "  * or copy the file to a machine with a display and run (pip install rerun-sdk==0.41.0):",
-        f"      rerun {rrd.name}",
-        "  (the Rerun viewer sends anonymous usage analytics; `rerun analytics disable` turns them off)",
-    ])
+    return "\n".join(
+        [
+            f"The viewer was not opened: {reason}. To view the recording:",
+            "  * in a browser, served from this machine (bound to 127.0.0.1 only):",
+            f"      labtool review {rrd.parent} --web --port {port}",
+            "    which runs",
+            f"      rerun --serve-web --bind 127.0.0.1 --web-viewer-port {port} --port {grpc} {rrd}",
+            f"    then open http://127.0.0.1:{port} (rerun prints the exact URL). "
+            "Over SSH, forward both ports:",
+            f"      ssh -L {port}:127.0.0.1:{port} -L {grpc}:127.0.0.1:{grpc} THIS-HOST",
+            "  * or copy the file to a machine with a display and run (pip install rerun-sdk==0.41.0):",
+            f"      rerun {rrd.name}",
+            "  (the Rerun viewer sends anonymous usage analytics; `rerun analytics disable` turns them off)",
+        ]
+    )
 
 
 def _print_summary(rrd: Path) -> None:
@@ -95,8 +104,13 @@ def _open_native_viewer(rrd: Path) -> str | None:
     if not exe.is_file():
         return f"{exe} not found (is rerun-sdk installed in this environment?)"
     with tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen([str(exe), "--bind", "127.0.0.1", str(rrd)], stdin=subprocess.DEVNULL,
-                                stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
+        proc = subprocess.Popen(
+            [str(exe), "--bind", "127.0.0.1", str(rrd)],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            start_new_session=True,
+        )
         try:
             code = proc.wait(timeout=VIEWER_START_CHECK_S)
         except subprocess.TimeoutExpired:
@@ -116,8 +130,17 @@ def _serve_web(rrd: Path, port: int) -> None:
         from ..errors import InputError
 
         raise InputError(f"{exe} not found", advice="install rerun-sdk==0.41.0 in this environment")
-    cmd = [str(exe), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(port),
-           "--port", str(port + 1), str(rrd)]
+    cmd = [
+        str(exe),
+        "--serve-web",
+        "--bind",
+        "127.0.0.1",
+        "--web-viewer-port",
+        str(port),
+        "--port",
+        str(port + 1),
+        str(rrd),
+    ]
     typer.echo(f"serving {rrd} on http://127.0.0.1:{port} (Ctrl-C to stop)\n  {' '.join(cmd)}")
     try:
         subprocess.run(cmd, check=False)
@@ -128,9 +151,14 @@ def _serve_web(rrd: Path, port: int) -> None:
 @reports_errors
 def review(
     session: SessionArg,
-    web: Annotated[bool, typer.Option(
-        "--web", help="Serve the web viewer on http://127.0.0.1:PORT (gRPC on PORT+1), bound to 127.0.0.1 "
-                      "only; runs until Ctrl-C. Forward the ports over SSH to view remotely.")] = False,
+    web: Annotated[
+        bool,
+        typer.Option(
+            "--web",
+            help="Serve the web viewer on http://127.0.0.1:PORT (gRPC on PORT+1), bound to 127.0.0.1 "
+            "only; runs until Ctrl-C. Forward the ports over SSH to view remotely.",
+        ),
+    ] = False,
     port: Annotated[int, typer.Option(help="HTTP port of the web viewer (--web).", min=1, max=65534)] = 9090,
 ) -> None:
     """Review a session in Rerun: the viewer if there is a display, else a summary and how to view it.
@@ -141,8 +169,10 @@ def review(
     if regenerated:
         typer.echo(f"wrote {rrd} ({rrd.stat().st_size / 1e6:.1f} MB) from the session store")
     elif (rrd.parent / "session.json").stat().st_mtime > rrd.stat().st_mtime:
-        typer.echo(f"note: {rrd.name} is older than session.json; `labtool record {rrd.parent}` rewrites it",
-                   err=True)
+        typer.echo(
+            f"note: {rrd.name} is older than session.json; `labtool record {rrd.parent}` rewrites it",
+            err=True,
+        )
     if web:
         _serve_web(rrd, port)
         return
@@ -160,10 +190,14 @@ def review(
 
 @reports_errors
 def record(session: SessionArg) -> None:
-    """Regenerate SESSION/recording.rrd (the Rerun view) from the session store."""
-    from ..record import write_recording
+    """Regenerate SESSION/recording.rrd (the Rerun view) from the session store.
 
-    rrd = write_recording(session)
+    A session whose steps all ran but whose recording failed is marked done once it is written.
+    Example: `labtool record sessions/dodecagon-intrinsics-20261212-105552`.
+    """
+    from ..runner import record_session
+
+    rrd = record_session(session)
     typer.echo(f"{rrd} ({rrd.stat().st_size / 1e6:.1f} MB)")
 
 

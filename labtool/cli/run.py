@@ -64,8 +64,10 @@ _CANCEL = threading.Event()
 
 
 def run(
-    recipe: Path | None = typer.Argument(
-        None, help="Recipe file (TOML), e.g. recipes/dodecagon-intrinsics.toml."
+    recipe: str | None = typer.Argument(
+        None,
+        help="A recipe name (e.g. dodecagon-intrinsics; `labtool recipes` lists them) or a TOML file.",
+        show_default=False,
     ),
     headless: bool = typer.Option(
         False, "--headless", help="Run without the TUI, answering prompts from --answers."
@@ -88,9 +90,13 @@ def run(
 ) -> None:
     """Run a recipe through the engine: print pattern, capture, solve, save.
 
+    Example, on the simulated lab: `labtool run dodecagon-intrinsics --headless`.
+
     Every captured frame is written to the session folder before it is processed; an interrupted
     run continues with `labtool run --resume SESSION`. Exit codes: 0 success, 2 bad recipe or
-    input, 3 calibration failed, 4 device error, 130 interrupted.
+    input (also a recording that could not be written: the session stays failed with its results,
+    `labtool record SESSION` writes it and marks the session done), 3 calibration failed, 4 device
+    error, 130 interrupted.
     """
     reports_errors(_run)(
         recipe, headless, devices, answers, session_dir, resume, seed, name, as_json, no_record, quiet
@@ -102,23 +108,27 @@ def _run(
 ) -> None:
     from .. import runner
     from ..recipe import HeadlessAnswerer
+    from ..recipe.catalog import resolve_recipe
     from .printer import HeadlessPrinter
 
+    recipe_path = resolve_recipe(recipe) if recipe is not None and resume is None else None
     if not headless:
         from .tui import _tui
 
-        _tui(devices, recipe, session_dir, resume, seed)
+        _tui(devices, recipe_path, session_dir, resume, seed)
         return
     answers_table = _load_answers(answers)  # a bad answers file fails before anything starts
     if resume is not None:
         plan = runner.resume_session(resume)
-    elif recipe is None:
-        raise InputError("give a recipe file or --resume SESSION")
+    elif recipe_path is None:
+        raise InputError(
+            "give a recipe (a name or a file) or --resume SESSION", advice="`labtool recipes` lists them"
+        )
     else:
         from devices.profiles import load_profile
 
         load_profile(devices)  # a bad profile is an error before a session folder is made
-        plan = runner.new_session(recipe, session_dir, devices, seed=seed, name=name)
+        plan = runner.new_session(recipe_path, session_dir, devices, seed=seed, name=name)
     printer = HeadlessPrinter(quiet=quiet)
     answerer = HeadlessAnswerer(answers_table)
     _CANCEL.clear()

@@ -19,7 +19,9 @@ def tui(
         "sim", "--devices", help="Device profile name or TOML file (default: the simulated lab)."
     ),
     recipe: Path | None = typer.Option(
-        None, "--recipe", help="Open the run screen for this recipe (TOML) instead of the home screen."
+        None,
+        "--recipe",
+        help="Open the run screen for this recipe (a name or a TOML file) instead of the home screen.",
     ),
     session_dir: Path = typer.Option(
         DEFAULT_SESSION_DIR, "--session-dir", help="Parent folder of session folders."
@@ -39,10 +41,12 @@ def _tui(devices: str, recipe: Path | None, session_dir: Path, resume: Path | No
     from devices.profiles import load_profile
 
     from ..recipe import load_recipe
+    from ..recipe.catalog import resolve_recipe
     from ..tui import make_app
 
     load_profile(devices)  # a bad profile is a one-line error before the screen opens
     if recipe is not None:
+        recipe = resolve_recipe(recipe)  # a name (`labtool recipes`) or a file
         load_recipe(recipe)
     make_app(devices, recipe, session_dir, resume=resume, seed=seed).run()
 

@@ -28,6 +28,12 @@ class Engine:
     by the caller, or None for recipes that need no devices).
 
     After :meth:`run`, ``error`` holds the :class:`LabtoolError` that failed the run, if any.
+
+    ``finish`` is called once every step is done, with the session already marked ``done`` and
+    before the final :class:`~labtool.recipe.events.RunStop` (the runner writes the recording
+    there). If it raises a :class:`LabtoolError` the run ends ``fail`` with that error and the
+    session ``failed`` (resuming it calls ``finish`` again); any other exception marks the session
+    ``failed`` and propagates (a bug).
     """
 
     def __init__(
@@ -40,8 +46,10 @@ class Engine:
         cancel: threading.Event | None = None,
         subscribers: list[Subscriber] | None = None,
         resumed: bool = False,
+        finish: Callable[[], None] | None = None,
     ) -> None:
         self.recipe = recipe
+        self.finish = finish
         self.session = session
         self.devices = devices
         self.answerer = answerer or HeadlessAnswerer()
@@ -138,10 +146,31 @@ class Engine:
                 raise
             s.set_step(step.id, "done", **info)
             self.emit(ev.StepStop(run_uid=self.run_uid, step=step.id, status="done"))
-        return self._stop("success", "")
+        return self._complete()
 
-    def _stop(self, status: str, reason: str) -> ev.RunStop:
-        self.session.set_status({"success": "done", "abort": "cancelled", "fail": "failed"}[status], reason)
+    def _complete(self) -> ev.RunStop:
+        """Every step is done: mark the session done, run ``finish``, stop."""
+        self.session.set_status("done")
+        if self.finish is None:
+            return self._stop("success", "")
+        try:
+            self.finish()
+        except LabtoolError as exc:
+            self.error = exc
+            self.emit(ev.Error(run_uid=self.run_uid, step="", text=str(exc), error_type=type(exc).__name__))
+            return self._stop("fail", str(exc))
+        except Exception as exc:  # a bug: the session must not stay "done" without its outputs
+            self._stop("fail", f"internal error after the last step: {exc!r}")
+            raise
+        return self._stop("success", "", store=False)  # stored before finish: the recording is newer
+
+    def _stop(self, status: str, reason: str, *, store: bool = True) -> ev.RunStop:
+        """Emit the final event; ``store``: also set the session's status (``done``, ``cancelled``,
+        ``failed``)."""
+        if store:
+            self.session.set_status(
+                {"success": "done", "abort": "cancelled", "fail": "failed"}[status], reason
+            )
         stop = ev.RunStop(
             run_uid=self.run_uid, exit_status=status, reason=reason, session=str(self.session.root)
         )

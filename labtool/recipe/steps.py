@@ -345,9 +345,27 @@ def _solve_other(ctx: RunContext, step: SolveStep, recs, images, progress) -> di
     )
     data = result.to_dict()
     ctx.session.write_result("calibration.json", data)
+    _write_residuals(ctx.session, result, recs)
     ctx.emit(ev.Result(run_uid=ctx.run_uid, step=step.id, data=data))
     used = sum(v.used for v in result.views)
     return {"rms_px": result.rms_px, "used_views": used, "K": np.asarray(result.camera.K).tolist()}
+
+
+def _write_residuals(session, result, recs) -> None:
+    """``results/residuals.json``: per view (in the order of ``recs``) the refinement's vertex
+    residuals, edge points and edge residuals (None for views it did not use); the recording
+    draws them."""
+    session.write_result(
+        "residuals.json",
+        {
+            "views": [
+                None
+                if r is None
+                else {"file": rec.file, "vertex_residuals": r[0], "edge_points": r[1], "edge_residuals": r[2]}
+                for r, rec in zip(result.residuals, recs, strict=True)
+            ]
+        },
+    )
 
 
 def _operator_rejected(session, rec) -> bool:
@@ -390,17 +408,7 @@ def run_solve(ctx: RunContext, step: SolveStep) -> dict[str, Any]:
     )
     data = result.to_dict()
     session.write_result("calibration.json", data)
-    session.write_result(
-        "residuals.json",
-        {
-            "views": [
-                None
-                if r is None
-                else {"file": rec.file, "vertex_residuals": r[0], "edge_points": r[1], "edge_residuals": r[2]}
-                for r, rec in zip(result.residuals, recs, strict=True)
-            ]
-        },
-    )
+    _write_residuals(session, result, recs)
     ctx.emit(ev.Result(run_uid=ctx.run_uid, step=step.id, data=data))
     used = sum(v.used for v in result.views)
     return {"rms_px": result.rms_px, "used_views": used, "K": np.asarray(result.camera.K).tolist()}

@@ -23,6 +23,7 @@ from typer.testing import CliRunner
 
 from labtool.cli import review as review_cli
 from labtool.cli.review import register
+from labtool.errors import RecordingError
 from labtool.geometry.rotations import R_from_rvec, rvec_from_R
 from labtool.patterns.dodecagon import regular_polygon_vertices
 from labtool.record import (
@@ -57,8 +58,16 @@ def _project(R: np.ndarray, t: np.ndarray, XY: np.ndarray) -> np.ndarray:
 
 def _build_session(parent: Path, *, with_results: bool = True) -> Path:
     """A small session store; returns its folder."""
-    s = Session.create(parent, Path("recipes/synthetic.toml"), "[recipe]\nname = 'synthetic'\n", "synthetic",
-                       profile="sim", seed=7, command="labtool run synthetic.toml --headless", name="synth")
+    s = Session.create(
+        parent,
+        Path("recipes/synthetic.toml"),
+        "[recipe]\nname = 'synthetic'\n",
+        "synthetic",
+        profile="sim",
+        seed=7,
+        command="labtool run synthetic.toml --headless",
+        name="synth",
+    )
     s.set_step("print", "done", circumradius_mm=RADIUS_MM)
     V = regular_polygon_vertices(RADIUS_MM, 12)
     views, poses, residuals = [], [], []
@@ -67,31 +76,58 @@ def _build_session(parent: Path, *, with_results: bool = True) -> Path:
         uv = _project(R, t, V)
         img = np.full((H, W), 200, np.uint8)
         cv2.fillPoly(img, [np.round(uv * 16).astype(np.int32)], 30, lineType=cv2.LINE_AA, shift=4)
-        rec = s.add_frame("capture", i, img, rig={"X": float(i)},
-                          meta={"truth": {"K": K, "dist": DIST, "R_cam_target": R, "t_cam_target": t}})
+        rec = s.add_frame(
+            "capture",
+            i,
+            img,
+            rig={"X": float(i)},
+            meta={"truth": {"K": K, "dist": DIST, "R_cam_target": R, "t_cam_target": t}},
+        )
         if i == 2:
-            s.write_features(rec, {"ok": False, "reason": "pattern cut by the image border",
-                                   "vertices": [], "edge_points": []})
-            views.append({"file": rec.file, "used": False, "reason": "no features", "rms_px": None,
-                          "tilt_deg": None})
+            s.write_features(
+                rec,
+                {"ok": False, "reason": "pattern cut by the image border", "vertices": [], "edge_points": []},
+            )
+            views.append(
+                {"file": rec.file, "used": False, "reason": "no features", "rms_px": None, "tilt_deg": None}
+            )
             poses.append(None)
             residuals.append(None)
             continue
-        edges = [_project(R, t, V[k] + np.linspace(0.2, 0.8, 4)[:, None] * (V[(k + 1) % 12] - V[k]))
-                 for k in range(12)]
+        edges = [
+            _project(R, t, V[k] + np.linspace(0.2, 0.8, 4)[:, None] * (V[(k + 1) % 12] - V[k]))
+            for k in range(12)
+        ]
         s.write_features(rec, {"ok": True, "reason": "", "vertices": uv, "edge_points": edges})
-        views.append({"file": rec.file, "used": True, "reason": "", "rms_px": 0.04 + 0.01 * i,
-                      "tilt_deg": 20.0})
+        views.append(
+            {"file": rec.file, "used": True, "reason": "", "rms_px": 0.04 + 0.01 * i, "tilt_deg": 20.0}
+        )
         poses.append({"rvec": rvec_from_R(R), "t_mm": t})
         ep = np.vstack(edges)
-        residuals.append({"file": rec.file, "vertex_residuals": 0.01 * np.c_[np.arange(12), -np.arange(12)],
-                          "edge_points": ep, "edge_residuals": np.full(len(ep), 0.02 if i == 0 else -0.02)})
+        residuals.append(
+            {
+                "file": rec.file,
+                "vertex_residuals": 0.01 * np.c_[np.arange(12), -np.arange(12)],
+                "edge_points": ep,
+                "edge_residuals": np.full(len(ep), 0.02 if i == 0 else -0.02),
+            }
+        )
     if with_results:
-        s.write_result("calibration.json", {
-            "method": "dodecagon", "image_size": [W, H], "K": K, "dist": DIST, "rms_px": RMS_HISTORY[-1],
-            "std": {"fx": 0.3, "fy": 0.3, "cx": 0.2, "cy": 0.2, "k1": 0.001},
-            "K_linear": K, "views": views, "poses": poses, "rms_history": RMS_HISTORY,
-        })
+        s.write_result(
+            "calibration.json",
+            {
+                "method": "dodecagon",
+                "image_size": [W, H],
+                "K": K,
+                "dist": DIST,
+                "rms_px": RMS_HISTORY[-1],
+                "std": {"fx": 0.3, "fy": 0.3, "cx": 0.2, "cy": 0.2, "k1": 0.001},
+                "K_linear": K,
+                "views": views,
+                "poses": poses,
+                "rms_history": RMS_HISTORY,
+            },
+        )
         s.write_result("residuals.json", {"views": residuals})
         s.set_step("solve", "done", rms_px=RMS_HISTORY[-1], used_views=2)
     s.warn(WARNING)
@@ -157,8 +193,9 @@ def test_features_and_residual_arrows(rrd: Path, session_dir: Path) -> None:
 
     res = json.loads((session_dir / "results" / "residuals.json").read_text())["views"]
     arrows = _rows(ch, "world/cam/image/residuals_x100/vertices", "Arrows2D:vectors")
-    np.testing.assert_allclose(np.array(arrows[1][1]), RESIDUAL_SCALE * np.array(res[1]["vertex_residuals"]),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        np.array(arrows[1][1]), RESIDUAL_SCALE * np.array(res[1]["vertex_residuals"]), atol=1e-5
+    )
     assert arrows[2][1] == []
     e_vec = _rows(ch, "world/cam/image/residuals_x100/edges", "Arrows2D:vectors")
     e_org = _rows(ch, "world/cam/image/residuals_x100/edges", "Arrows2D:origins")
@@ -269,8 +306,9 @@ def test_review_without_display(cli: typer.Typer, tmp_path: Path, monkeypatch: p
     assert "http://127.0.0.1:9090" in r.output
 
 
-def test_review_falls_back_when_the_viewer_fails(cli: typer.Typer, tmp_path: Path,
-                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+def test_review_falls_back_when_the_viewer_fails(
+    cli: typer.Typer, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     root = _build_session(tmp_path)
     args = tmp_path / "args.txt"
     fake = tmp_path / "rerun"
@@ -300,3 +338,69 @@ def test_record_rejects_a_non_session_folder(cli: typer.Typer, tmp_path: Path) -
     assert r.exit_code == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("labtool: error:") and "not a labtool session" in lines[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# Failures: typed errors naming the file, and no session left "done" without its recording
+
+
+def test_malformed_features_give_a_recording_error(cli: typer.Typer, tmp_path: Path) -> None:
+    root = _build_session(tmp_path)
+    bad = root / "features" / "capture_0001.json"
+    bad.write_text(json.dumps({"ok": True, "vertices": [[1.0, 2.0, 3.0]], "edge_points": []}))
+    with pytest.raises(RecordingError, match=r"capture_0001\.json: vertices has shape \(1, 3\)"):
+        write_recording(root)
+    r = CliRunner().invoke(cli, ["record", str(root)])
+    assert r.exit_code == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("labtool: error:") and "capture_0001.json" in lines[0]
+    assert not (root / RECORDING_FILE).exists()
+    assert not [p for p in os.listdir(root) if p.endswith(".tmp")]
+
+
+def test_a_pattern_without_recorder_is_recorded_as_frames(tmp_path: Path) -> None:
+    root = _build_session(tmp_path, with_results=False)
+    recipe = "[recipe]\nname = 'x'\n\n[[steps]]\nkind = 'capture_views'\nid = 'capture'\n"
+    recipe += "pattern = 'chessboard'\n"
+    (root / "recipe.toml").write_text(recipe)
+    rrd = write_recording(root, tmp_path / "out.rrd")
+    s = summarize_recording(rrd)
+    assert s["n_frames"] == 3 and s["n_frames_with_features"] == 0
+    logs = [t[0] for _, t in _rows(_chunks(rrd), "log", "TextLog:text")]
+    assert any("no recorder for the pattern 'chessboard'" in t for t in logs)
+
+
+SHORT_RECIPE = """
+[recipe]
+name = "print-only"
+
+[[steps]]
+kind = "print_pattern"
+id = "print"
+circumradius_mm = 40.0
+"""
+
+
+def test_a_run_whose_recording_fails_is_not_done(cli: typer.Typer, tmp_path: Path) -> None:
+    from labtool import runner
+    from labtool.recipe import HeadlessAnswerer
+
+    (tmp_path / "r.toml").write_text(SHORT_RECIPE)
+    plan = runner.new_session(tmp_path / "r.toml", tmp_path / "s", "sim-small", name="rec")
+    root = plan.session.root
+    (root / RECORDING_FILE).mkdir()  # the recording cannot be moved into place
+    out = runner.run_recipe(plan, answerer=HeadlessAnswerer(), subscribers=[])
+    assert out.stop.exit_status == "fail" and isinstance(out.error, RecordingError)
+    assert "cannot write the recording" in str(out.error) and "labtool record" in str(out.error)
+    assert out.recording is None
+    s = json.loads((root / "session.json").read_text())
+    assert s["status"] == "failed" and "cannot write the recording" in s["reason"]
+    assert s["steps"]["print"]["state"] == "done"  # the results are kept
+    assert not [p for p in os.listdir(root) if p.endswith(".tmp")]
+
+    (root / RECORDING_FILE).rmdir()
+    r = CliRunner().invoke(cli, ["record", str(root)])
+    assert r.exit_code == 0, r.output
+    assert json.loads((root / "session.json").read_text())["status"] == "done"
+    info = _rows(_chunks(root / RECORDING_FILE), "session/info", "TextDocument:text", None)
+    assert "| status | done" in info[0][1][0]  # the recording shows the session as it now is
