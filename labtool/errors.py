@@ -80,6 +80,12 @@ class DegenerateInputError(CalibrationError):
     or a non-positive-definite image of the absolute conic."""
 
 
+class ToneCurveError(CalibrationError):
+    """The camera's tone curve is not one the detector can undo (an S-curve, contrast or
+    sharpening): edges cannot be located in linear light, and the calibration would be biased
+    beyond its own error bars."""
+
+
 class ConvergenceError(CalibrationError):
     """An iterative refinement did not converge to a usable solution."""
 

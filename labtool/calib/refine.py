@@ -50,13 +50,21 @@ class RefineOptions:
         ``f_scale_px = None`` (default) scales the loss to the measured spread of the residuals
         after the first round: ``2.5 x 1.4826 x MAD`` (so the loss acts on outliers, not on the
         bulk, whatever the noise level).
-    edge_offset: ``"global"`` (default), ``"per-view"`` or ``"none"``: estimate a shift of the
-        detected edges along their dark-to-bright normal proportional to each edge point's
+    edge_offset: ``"auto"`` (default), ``"global"``, ``"per-view"`` or ``"none"``: estimate a shift
+        of the detected edges along their dark-to-bright normal proportional to each edge point's
         measured blur width (``kappa * sigma_px``). A camera response that is not linear (sRGB,
-        gamma, JPEG) moves the mid-level crossing of a blurred edge by an amount proportional to
-        the blur, the same for every view of one camera (for a power-law response it does not
-        depend on the exposure); ``kappa`` absorbs it and stays near 0 for a linear camera. One
-        ``kappa`` per view is nearly degenerate with the view's distance. Not estimated when no
+        gamma, JPEG) and that the detector did not undo moves the mid-level crossing of a blurred
+        edge by an amount proportional to the blur, the same for every view of one camera.
+        ``"auto"``: ``"global"`` for targets with circles (an edge shift changes a circle's
+        imaged radius, which the printed radius pins), ``"none"`` for polygons: there an edge
+        shift uniform in the image is nearly a scaling of the target, so ``kappa`` is determined
+        only by the perspective's second-order effect; on the independent renders (12 views,
+        1280x960) a free ``kappa`` took up noise, ink and shading and moved the focal length by
+        up to 0.1 % (linear response: focal 0.043 % -> 0.026 %, pp 0.17 -> 0.05 px without it).
+        :func:`labtool.calib.dodecagon.calibrate_dodecagon_images` resolves ``"auto"`` itself:
+        ``"global"`` when the detector linearised the images (the response estimate leaves a
+        shift: sRGB focal 0.045 % -> 0.008 %, pp 0.41 -> 0.13 px with it), else ``"none"``.
+        One ``kappa`` per view is nearly degenerate with the view's distance. Not estimated when no
         observation carries blur widths.
     ink_offset: estimate one printed-edge offset (mm, ink grows into the paper when positive)
         for circle targets: a laser printer's ink spread changes the printed radii. ``None``
@@ -75,7 +83,7 @@ class RefineOptions:
     tangential: bool = True
     loss: str = "huber"
     f_scale_px: float | None = None
-    edge_offset: str = "global"
+    edge_offset: str = "auto"
     ink_offset: bool | None = None
     vertices_with_edges: bool = False
     outer_iterations: int = 3
@@ -182,8 +190,8 @@ class _Packing:
         ink: bool = False,
         hold: tuple[float, float] | None = None,
     ):
-        if options.edge_offset not in ("global", "per-view", "none"):
-            raise ValueError(f"edge_offset must be global, per-view or none, not {options.edge_offset!r}")
+        if options.edge_offset not in ("auto", "global", "per-view", "none"):
+            raise ValueError(f"edge_offset must be auto, global, per-view or none: {options.edge_offset!r}")
         self.hold = hold  # (kappa, ink_mm) held with the camera: only the poses are free
         if hold is not None:
             self.intr_names, self.dist_names, self.extra_names = [], [], []
@@ -415,6 +423,8 @@ def refine_planar(
     ink = options.ink_offset is not False and circle_stack["P"] is not None
     if ink:  # some edge of its own (not a stroke centre) whose printed radius the ink moves
         ink = bool(np.any((polarity[circle_stack["ci"]] != 0) & np.isfinite(circle_stack["S"])))
+    if options.edge_offset == "auto":
+        options = replace(options, edge_offset="global" if circles else "none")
     if not any(np.isfinite(s).any() for o in observations for s in (*o.edge_sigma, *o.circle_sigma)):
         # no blur widths measured (features from elsewhere): nothing to scale an edge shift by
         options = replace(options, edge_offset="none")

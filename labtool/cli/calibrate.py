@@ -39,13 +39,20 @@ def dodecagon(
         False, "--linear-only", help="Stop at the book's linear solution (no lens model)."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress lines on stderr."),
+    accept_tone_curve: bool = typer.Option(
+        False,
+        "--accept-tone-curve",
+        help="Calibrate even when the camera's tone curve is not a power law (edges stay asymmetric "
+        "after linearising); the result then carries a warning and may be biased beyond its std.",
+    ),
 ) -> None:
     """Calibrate from views of the printed dodecagon (Zhang & Li 3.2), then refine K and distortion.
 
     Take 10-20 views of the whole sheet, tilted 20-60 degrees about different axes and covering
     the image corners. Each view is detected (12 sub-pixel vertices); unusable views are listed
     with the reason. Exit codes: 0 success, 2 bad input (unreadable file, no images),
-    3 calibration failed (too few usable views, degenerate poses).
+    3 calibration failed (too few usable views, degenerate poses, a tone curve that is not a power
+    law: use a linear or plain gamma camera output).
     """
     from ..calib.dodecagon import calibrate_dodecagon_images
     from ..imageio import list_images, read_image
@@ -65,6 +72,7 @@ def dodecagon(
         options=_refine_options(fix_skew, k3, dist_model),
         refine=not linear_only,
         progress=progress,
+        accept_tone_curve=accept_tone_curve,
     )
     data = result.to_dict()
     print_calibration(data)

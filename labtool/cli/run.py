@@ -158,14 +158,20 @@ def resolve(
     session: Path = typer.Argument(..., help="A session folder written by `labtool run`."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:
-    """Re-run the solve of a session from its stored frames (bit-identical to the original)."""
+    """Re-run the solve of a session from its stored frames and compare with the stored result.
+
+    Says "identical" when bit for bit the same, "agrees" when no intrinsic moved by more than
+    0.01 of its standard deviation (another machine's arithmetic), "differs" otherwise (other
+    frames, another labtool version). The session's results (and the camera models its save
+    steps export) are replaced by the re-solve.
+    """
     reports_errors(_resolve)(session, as_json)
 
 
 def _resolve(session_path: Path, as_json: bool) -> None:
     from ..recipe import parse_recipe
     from ..recipe.context import HeadlessAnswerer, RunContext
-    from ..recipe.steps import run_solve
+    from ..recipe.steps import run_save, run_solve
     from ..session import Session
 
     s = Session.open(session_path)
@@ -183,21 +189,59 @@ def _resolve(session_path: Path, as_json: bool) -> None:
         answerer=HeadlessAnswerer(),
         recipe=rec,
     )
-    for st in solves:
-        ctx.step_id = st.id
-        run_solve(ctx, st)
+    for st in rec.steps:  # the solves, and the saves after them (exported models stay in step)
+        if st.kind == "solve" or (st.kind == "save" and rec.steps.index(st) > rec.steps.index(solves[0])):
+            ctx.step_id = st.id
+            (run_solve if st.kind == "solve" else run_save)(ctx, st)
     new = s.read_result("calibration.json")
     same = old is not None and json.dumps(old, sort_keys=True) == json.dumps(new, sort_keys=True)
+    change = _change_in_std(old, new) if old is not None else float("nan")
+    agrees = old is not None and change <= AGREE_STD
     if as_json:
-        typer.echo(json.dumps({"session": str(s.root), "identical": same, "calibration": new}, indent=2))
+        out = {"session": str(s.root), "identical": same, "agrees": agrees, "change_std": change}
+        typer.echo(json.dumps({**out, "calibration": new}, indent=2))
         return
-    K = new["K"]
-    typer.echo(
-        f"re-solved {s.root.name}: fx {K[0][0]:.4f} fy {K[1][1]:.4f} cx {K[0][2]:.4f} cy {K[1][2]:.4f} "
-        f"k1 {new['dist'][0]:.6f} rms {new['rms_px']:.4f} px"
-    )
+    K = new.get("K")
+    if K is not None:
+        typer.echo(
+            f"re-solved {s.root.name}: fx {K[0][0]:.4f} fy {K[1][1]:.4f} cx {K[0][2]:.4f} cy {K[1][2]:.4f} "
+            f"k1 {new['dist'][0]:.6f} rms {new['rms_px']:.4f} px"
+        )
     if old is not None:
-        typer.echo("identical to the stored result" if same else "differs from the stored result")
+        if same:
+            typer.echo("identical to the stored result")
+        elif agrees:
+            typer.echo(f"agrees with the stored result (largest change {change:.2g} std: arithmetic only)")
+        else:
+            typer.echo(f"differs from the stored result (largest change {change:.2g} std)")
+
+
+# A re-solve agrees with the stored result when no intrinsic moves by more than this many of its
+# standard deviations: another machine's BLAS changes the last digits (about 1e-4 std), a changed
+# algorithm or different frames much more.
+AGREE_STD = 0.01
+
+
+def _change_in_std(old: dict, new: dict) -> float:
+    """The largest change of fx, fy, cx, cy and the distortion coefficients between two stored
+    calibrations, in units of the new one's standard deviations (inf when the views used or the
+    lens model differ, NaN when the results carry no K)."""
+    if old.get("K") is None or new.get("K") is None:
+        return float("nan")
+    used = [[v.get("used") for v in r.get("views", [])] for r in (old, new)]
+    if used[0] != used[1] or len(old.get("dist", [])) != len(new.get("dist", [])):
+        return float("inf")
+    std = new.get("std", {})
+    pairs = [("fx", (0, 0)), ("fy", (1, 1)), ("cx", (0, 2)), ("cy", (1, 2))]
+    worst = 0.0
+    for name, (i, j) in pairs:
+        d = abs(old["K"][i][j] - new["K"][i][j])
+        worst = max(worst, d / std[name] if std.get(name) else (0.0 if d == 0 else float("inf")))
+    for k, name in enumerate(["k1", "k2", "p1", "p2", "k3"][: len(new["dist"])]):
+        d = abs(old["dist"][k] - new["dist"][k])
+        if std.get(name):
+            worst = max(worst, d / std[name])
+    return worst
 
 
 def register(app: typer.Typer) -> None:

@@ -13,7 +13,8 @@ A view that cannot be used comes back with ``ok = False`` and a ``reason``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -44,6 +45,9 @@ class PolygonDetectorConfig:
     linearise: estimate the camera's response from the symmetry of the pattern's edges
         (:func:`labtool.detect.subpixel.estimate_response_gamma`) and locate the edges in
         linear light, where a symmetric blur leaves the mid-level on the edge.
+    response_gamma: the camera's response exponent when it is known (``linearise`` then uses it
+        instead of estimating one from this image alone; :func:`detect_polygons` pools the edges
+        of all views of one camera for it).
     """
 
     n_sides: int = 12
@@ -57,6 +61,7 @@ class PolygonDetectorConfig:
     min_contrast: float = 8.0
     profile_contrast: float = 0.25
     linearise: bool = True
+    response_gamma: float | None = None
 
 
 @dataclass
@@ -295,7 +300,7 @@ def refine_polygon(
     gamma = 1.0
     for pass_ in range(2):  # second pass restarts from the refined vertices
         if pass_ == 1 and config.linearise:
-            gamma = _response_gamma(grey, V, edge_points)
+            gamma = config.response_gamma or _response_gamma(grey, V, edge_points)
             if gamma != 1.0:
                 grey = 255.0 * (np.clip(grey, 0.0, None) / 255.0) ** gamma
                 min_contrast = config.profile_contrast * float(np.ptp(np.percentile(grey, [1, 99])))
@@ -330,6 +335,40 @@ def refine_polygon(
     P, N = _edge_normals(V, edge_points)
     asym = residual_asymmetry(grey, P, N) if config.linearise else float("nan")
     return PolygonDetection(True, "", V, edge_points, rms, curvature, edge_sigma, gamma, asym)
+
+
+def detect_polygons(
+    images: Sequence[np.ndarray],
+    config: PolygonDetectorConfig = PolygonDetectorConfig(),
+    progress: Callable[[int, int], None] | None = None,
+) -> list[PolygonDetection]:
+    """:func:`detect_polygon` in every image of one camera, with one response for all of them.
+
+    With ``config.linearise`` and no known ``config.response_gamma``, each view is first detected
+    with its own response estimate; the edges of every usable view are then pooled for the
+    camera's exponent (:func:`labtool.detect.subpixel.estimate_shared_response_gamma`) and each
+    usable view is refined again with it. One view's estimate scatters by about +-0.3 under
+    noise and JPEG, which moves its edges by up to 0.1 px, differently in every view (a bias the
+    calibration cannot absorb). ``progress(i, n)`` after each first-pass detection.
+    """
+    from .subpixel import estimate_shared_response_gamma
+
+    dets = []
+    for i, img in enumerate(images):
+        dets.append(detect_polygon(img, config))
+        if progress is not None:
+            progress(i + 1, len(images))
+    ok = [i for i, d in enumerate(dets) if d.ok]
+    if not config.linearise or config.response_gamma is not None or len(ok) < 2:
+        return dets
+    greys = {i: to_grey(images[i]) for i in ok}
+    pooled = [(greys[i], *_edge_normals(dets[i].vertices, dets[i].edge_points)) for i in ok]
+    gamma = estimate_shared_response_gamma(pooled)
+    shared = replace(config, response_gamma=gamma)
+    for i in ok:
+        lo, hi = np.percentile(greys[i], [1, 99])
+        dets[i] = refine_polygon(greys[i], dets[i].vertices, shared, contrast=float(hi - lo))
+    return dets
 
 
 def _response_gamma(grey: np.ndarray, V: np.ndarray, edge_points: list[np.ndarray]) -> float:

@@ -8,7 +8,7 @@ dark and bright plateaus: for a straight edge blurred by any symmetric point-spr
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -152,6 +152,28 @@ def profile_asymmetry(prof: np.ndarray, ts: np.ndarray, quantile: float = 0.25) 
 # response causes is large against the interpolation and noise errors (0.25/0.75 gave gamma
 # estimates off by 30 % at 2 grey levels of noise), near enough to stay on the ramp.
 ASYMMETRY_QUANTILE = 0.1
+# Consecutive edge profiles averaged before their asymmetry is measured (see
+# :func:`estimate_shared_response_gamma`).
+PROFILE_BLOCK = 8
+
+
+def edge_profile_taps(
+    image: np.ndarray,
+    points: np.ndarray,
+    normals: np.ndarray,
+    half_width: float = 6.0,
+    step: float = 0.25,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels under the profiles through ``points`` (N, 2) px along unit ``normals`` (N, 2),
+    ``half_width`` px either side in ``step`` px: their values on a 0-1 scale (M, T, 4) (``image``
+    on the 0-255 scale, clipped at 0) and bilinear weights (M, T, 4), for the M profiles that lie
+    wholly inside the image. A profile of the image linearised by ``g`` is
+    ``sum(g(values) * weights, axis=-1)``: pixels are linearised before they are interpolated."""
+    ts = np.arange(-half_width, half_width + 1e-9, step)
+    P = points[:, None, :] + ts[None, :, None] * normals[:, None, :]
+    values, weights = _bilinear_taps(image, P[..., 0], P[..., 1])
+    good = np.all(np.isfinite(weights[..., 0]), axis=1)
+    return np.clip(values[good], 0.0, None) / 255.0, weights[good]
 
 
 def estimate_response_gamma(
@@ -174,24 +196,58 @@ def estimate_response_gamma(
     profile model, so no assumption on the blur's shape. Returns 1.0 when the edges are too sharp
     for the response to matter (the image's own asymmetry is within 3 standard errors of zero, or
     it does not fall through zero over ``bounds``) or there are fewer than 20 usable profiles.
+    One image's estimate scatters with noise and JPEG (sRGB webcam frames: 1.9 to 2.5);
+    :func:`estimate_shared_response_gamma` pools the edges of every view of one camera.
     """
+    return estimate_shared_response_gamma([(image, points, normals)], half_width, step, bounds)
+
+
+def estimate_shared_response_gamma(
+    views: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    half_width: float = 6.0,
+    step: float = 0.25,
+    bounds: tuple[float, float] = (0.6, 3.2),
+    max_profiles: int = 6000,
+) -> float:
+    """One response exponent for several images of the same camera: as
+    :func:`estimate_response_gamma` on the pooled edge profiles of ``views``, a sequence of
+    ``(image, points, normals)``. Pooling matters: the response is the camera's, not the view's,
+    and one view's few hundred profiles under noise and JPEG give an exponent that moves its
+    edges by up to a tenth of a pixel. At most ``max_profiles`` profiles are used (evenly
+    thinned, every view keeping its share)."""
     ts = np.arange(-half_width, half_width + 1e-9, step)
-    P = points[:, None, :] + ts[None, :, None] * normals[:, None, :]
-    corners, weights = _bilinear_taps(image, P[..., 0], P[..., 1])
-    good = np.all(np.isfinite(weights[..., 0]), axis=1)
-    corners = np.clip(corners[good], 0.0, None) / 255.0
-    weights = weights[good]
-    prof = np.einsum("ntk,ntk->nt", corners, weights)
-    if len(prof) < 20:
+    taps = [edge_profile_taps(img, P, N, half_width, step) for img, P, N in views if len(P)]
+    total = sum(len(v) for v, _ in taps)
+    if total > max_profiles:
+        keep = max_profiles / total
+        taps = [(v[:: max(1, round(1 / keep))], w[:: max(1, round(1 / keep))]) for v, w in taps]
+    if not taps:
         return 1.0
+    values = np.concatenate([v for v, _ in taps])
+    weights = np.concatenate([w for _, w in taps])
+    if len(values) < 20:
+        return 1.0
+    n_blocks = len(values) // PROFILE_BLOCK
+    if n_blocks < 12:
+        return 1.0
+
+    def blocks(prof: np.ndarray) -> np.ndarray:
+        # neighbouring profiles (consecutive points along one edge, each centred on its own edge
+        # point) averaged: the 10/90 % crossings of a single noisy profile are biased towards its
+        # centre, more on the side the linearisation stretches (3 grey levels of noise on 1 px
+        # edges took a pooled gamma-2.2 estimate to 2.8); the mean profile also mixes sub-pixel
+        # phases, so its shape is not the interpolation's
+        return prof[: n_blocks * PROFILE_BLOCK].reshape(n_blocks, PROFILE_BLOCK, -1).mean(axis=1)
+
+    prof = blocks(np.einsum("ntk,ntk->nt", values, weights))
 
     def mean_asym(gamma: float) -> float:
         # linearise the pixels, then interpolate: a profile interpolated in the encoded image
         # and linearised afterwards keeps the encoding's straight ramps between pixels
-        lin = np.einsum("ntk,ntk->nt", corners**gamma, weights)
+        lin = blocks(np.einsum("ntk,ntk->nt", values**gamma, weights))
         a = profile_asymmetry(lin, ts, ASYMMETRY_QUANTILE)
         a = a[np.isfinite(a)]
-        if len(a) < 20:
+        if len(a) < 12:
             return float("nan")
         med = np.median(a)
         mad = 1.4826 * np.median(np.abs(a - med)) + 1e-6
@@ -201,7 +257,7 @@ def estimate_response_gamma(
     # is exceeds 3 standard errors (neighbouring profiles share pixels: a third of them count).
     a1 = profile_asymmetry(prof, ts, ASYMMETRY_QUANTILE)
     a1 = a1[np.isfinite(a1)]
-    if len(a1) < 20 or abs(np.mean(a1)) < 3 * np.std(a1) / np.sqrt(len(a1) / 3):
+    if len(a1) < 12 or abs(np.mean(a1)) < 3 * np.std(a1) / np.sqrt(len(a1)):
         return 1.0
     return asymmetry_root(mean_asym, bounds, touching=True)
 
@@ -258,10 +314,8 @@ def residual_asymmetry(
     the edge positions may be biased by a fraction of the blur width. NaN without usable
     profiles."""
     ts = np.arange(-half_width, half_width + 1e-9, step)
-    P = points[:, None, :] + ts[None, :, None] * normals[:, None, :]
-    corners, weights = _bilinear_taps(image, P[..., 0], P[..., 1])
-    good = np.all(np.isfinite(weights[..., 0]), axis=1)
-    lin = np.einsum("ntk,ntk->nt", (np.clip(corners[good], 0.0, None) / 255.0) ** gamma, weights[good])
+    values, weights = edge_profile_taps(image, points, normals, half_width, step)
+    lin = np.einsum("ntk,ntk->nt", values**gamma, weights)
     a = profile_asymmetry(lin, ts, ASYMMETRY_QUANTILE) if len(lin) else np.zeros(0)
     a = a[np.isfinite(a)]
     return float(np.median(a)) if len(a) >= 20 else float("nan")

@@ -59,3 +59,19 @@ def test_asymmetry_is_zero_for_symmetric_profiles_and_positive_when_compressed()
     a = profile_asymmetry(prof, ts)
     assert abs(a[0]) < 1e-3
     assert a[1] > 0.05
+
+
+def test_one_response_for_all_views_scatters_less_than_each_views_own():
+    """Noisy views (3 grey levels, sharp 1 px edges): each view's own exponent scatters; the
+    pooled estimate of :func:`estimate_shared_response_gamma` is the camera's."""
+    from labtool.detect.subpixel import estimate_shared_response_gamma
+
+    rng = np.random.default_rng(5)
+    views = [_edge_image(a, 1.0, _gamma(2.2), rng, noise=3.0) for a in (5.0, 25.0, 50.0, 70.0, 100.0, 130.0)]
+    own = np.array([estimate_response_gamma(*v) for v in views])
+    shared = estimate_shared_response_gamma(views)
+    print(f"own exponents {np.round(own, 2)}, shared {shared:.3f}")
+    assert abs(shared - 2.2) < 0.15
+    assert abs(shared - 2.2) < np.max(np.abs(own - 2.2))
+    linear = [_edge_image(a, 1.0, lambda v: v, rng) for a in (10.0, 60.0)]
+    assert estimate_shared_response_gamma(linear) == 1.0

@@ -154,4 +154,6 @@ def test_review_sample_session_without_display(monkeypatch, tmp_path):
     assert r.exit_code == 0, r.stderr
     assert "12 images" in r.stdout and "--serve-web" in r.stdout
     r = CliRunner().invoke(app, ["resolve", str(dst), "--json"], catch_exceptions=False)
-    assert r.exit_code == 0 and json.loads(r.stdout)["identical"] is True
+    # bit-identity is not promised across machines (BLAS kernels differ); agreement is
+    out = json.loads(r.stdout)
+    assert r.exit_code == 0 and out["agrees"] is True, out["change_std"]
