@@ -259,7 +259,44 @@ def estimate_shared_response_gamma(
     a1 = a1[np.isfinite(a1)]
     if len(a1) < 12 or abs(np.mean(a1)) < 3 * np.std(a1) / np.sqrt(len(a1)):
         return 1.0
-    return asymmetry_root(mean_asym, bounds, touching=True)
+    return first_approach_root(mean_asym, bounds)
+
+
+def first_approach_root(mean_asym: Callable[[float], float], bounds: tuple[float, float]) -> float:
+    """The response exponent where the edges' asymmetry ``mean_asym(gamma)`` (px) first comes
+    down to zero, going from 1 (no linearisation) towards the side the asymmetry at 1 points to.
+
+    Near its root the asymmetry is flat, and on sharp edges (blur under 1 px) it wobbles about
+    zero by a few thousandths of a pixel (sampling, trimming): sRGB views gave two minima, at
+    2.3 and 3.1, and which one a root search found depended on the noise. Here the root is
+    extrapolated from where the asymmetry is still clearly away from zero: on a 0.1 grid, the
+    first exponent whose asymmetry is within a tenth of the asymmetry at 1, and the straight line
+    through it and the previous grid point taken to zero (never more than 0.3 beyond it), or the
+    first sign change if it comes first. 1.0 if the asymmetry never comes down that far over
+    ``bounds``. (A line fitted to more of the falling branch scattered less but fell short of
+    the root on these convex curves: gamma 2.2 edges came out 2.14 instead of 2.21.)"""
+    a_one = mean_asym(1.0)
+    if not np.isfinite(a_one) or a_one == 0.0:
+        return 1.0
+    sign = 1.0 if a_one > 0 else -1.0
+    step = 0.1 * sign
+    tol = 0.1 * abs(a_one)
+    g_prev, v_prev = 1.0, abs(a_one)
+    g = 1.0 + step
+    while bounds[0] - 1e-9 <= g <= bounds[1] + 1e-9:
+        v = sign * mean_asym(g)
+        if not np.isfinite(v):
+            return 1.0
+        if v <= 0:  # crossed before coming within the tolerance: interpolate the crossing
+            return float(g_prev + (g - g_prev) * v_prev / (v_prev - v))
+        if v <= tol:
+            slope = (v - v_prev) / (g - g_prev)
+            root = g - v / slope if slope * sign < 0 else g
+            lo, hi = sorted((g, g + 3 * step))
+            return float(np.clip(root, lo, hi))
+        g_prev, v_prev = g, v
+        g = round(g + step, 10)
+    return 1.0
 
 
 def asymmetry_root(

@@ -75,3 +75,33 @@ def test_one_response_for_all_views_scatters_less_than_each_views_own():
     assert abs(shared - 2.2) < np.max(np.abs(own - 2.2))
     linear = [_edge_image(a, 1.0, lambda v: v, rng) for a in (10.0, 60.0)]
     assert estimate_shared_response_gamma(linear) == 1.0
+
+
+def _srgb(lin):
+    lin = np.clip(lin, 0.0, 1.0)
+    return np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * lin ** (1 / 2.4) - 0.055)
+
+
+def test_srgb_exponent_does_not_jump_with_the_noise_and_puts_the_edges_back():
+    """sRGB is not a power law: the asymmetry of sharp edges linearised by a power law wobbles
+    about zero beyond the best exponent (two minima, at 2.3 and 3.1, were found on rendered
+    views, chosen by the noise). The root is taken where the asymmetry first comes down."""
+    from labtool.detect.subpixel import estimate_shared_response_gamma
+
+    estimates, shifts, raw = [], [], []
+    for seed in range(8):
+        rng = np.random.default_rng(100 + seed)
+        # 12 edges of 120 profiles: fewer than one 640x480 view set of the dodecagon (about 2600)
+        views = [_edge_image(a, 0.9, _srgb, rng, noise=1.5) for a in np.arange(5.0, 180.0, 15.0)]
+        g = estimate_shared_response_gamma(views)
+        estimates.append(g)
+        for img, pts, nrm in views:
+            off, ok = edge_crossings(255.0 * (np.clip(img, 0, None) / 255.0) ** g, pts, nrm)
+            shifts.append(np.mean(off[ok]))
+            off, ok = edge_crossings(img, pts, nrm)
+            raw.append(np.mean(off[ok]))
+    print(f"estimates {np.round(estimates, 3)}, edge shift {np.mean(raw):+.3f} -> {np.mean(shifts):+.3f} px")
+    assert np.ptp(estimates) < 0.6  # measured 0.48 (2.11-2.59): a flat root, but no jump to 3.1
+    assert 1.9 < np.mean(estimates) < 2.6
+    assert abs(np.mean(raw)) > 0.2  # the encoded image's mid-level crossing is well off the edge
+    assert abs(np.mean(shifts)) < 0.05
