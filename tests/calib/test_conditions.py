@@ -11,13 +11,9 @@ error (``|err| <= 5 std`` for fx, fy, cx, cy).
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
+from labtest_support import load_bench
 
-BENCH = Path(__file__).resolve().parents[2] / "bench" / "conditions.py"
 SEED = 0
 N_VIEWS = 12
 SIZE = (1280, 960)
@@ -25,13 +21,7 @@ COVER_STD = 5.0
 
 
 def _bench():
-    name = "labtool_bench_conditions"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, BENCH)
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod  # dataclasses look the module up
-        spec.loader.exec_module(mod)
-    return sys.modules[name]
+    return load_bench("conditions.py")
 
 
 CASES = [
@@ -40,19 +30,9 @@ CASES = [
     pytest.param("dodecagon", "k1", "ink+0.15", id="dodecagon-k1-ink+0.15"),
     pytest.param("concentric-annulus", "k1", "linear", id="concentric-annulus-k1-linear"),
     # an sRGB camera and a laser printer's ink spread gave 1.4 % / 14 px before the response
-    # was estimated and the printed radii offset
-    pytest.param(
-        "concentric-annulus",
-        "k1",
-        "srgb",
-        id="concentric-annulus-k1-srgb",
-        marks=pytest.mark.xfail(
-            strict=False,
-            reason="measured: 0.034 % / 0.10 px on 11 views, but view00 is dropped (residual 0.32 px): "
-            "its outer edge is 0.12 px (median) off under sRGB, the ellipse detector's response "
-            "estimate comes out low on the largest edges",
-        ),
-    ),
+    # was estimated and the printed radii offset; view00 (its own response estimate without a
+    # root: edges 0.37 px into the ink) was dropped until the response was pooled over the views
+    pytest.param("concentric-annulus", "k1", "srgb", id="concentric-annulus-k1-srgb"),
     pytest.param("concentric-annulus", "pinhole", "ink+0.15", id="concentric-annulus-pinhole-ink+0.15"),
 ]
 

@@ -19,14 +19,10 @@ do 6 views at 1280x960 (render 7.2 s).
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from labtest_support import load_bench
 
-BENCH = Path(__file__).resolve().parents[2] / "bench" / "uncertainty_mc.py"
 N_TRIALS = 50
 N_VIEWS = 6
 SIZE = (640, 480)
@@ -36,13 +32,7 @@ WRONG_STD = 5.0
 
 
 def _bench():
-    name = "labtool_bench_uncertainty_mc"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, BENCH)
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod  # dataclasses look the module up
-        spec.loader.exec_module(mod)
-    return sys.modules[name]
+    return load_bench("uncertainty_mc.py")
 
 
 @pytest.fixture(scope="module")

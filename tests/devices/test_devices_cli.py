@@ -108,7 +108,7 @@ def test_emulate_rig_serves_a_pty_until_interrupted():
             rig.home()
             assert rig.move_to({"X": 45.0, "Y": -5.0}) == {"X": 45.0, "Y": -5.0}
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=10)
+        out, _ = proc.communicate(timeout=120)  # a hang guard, not a timing check (CI is loaded)
     finally:
         proc.kill()
     assert proc.returncode == 0 and out.strip() == "stopped"
