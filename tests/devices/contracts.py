@@ -122,7 +122,8 @@ class ProjectorContract:
                 img = _pattern(w, h, rgb)
                 t0 = time.monotonic()
                 counters.append(proj.show(img))
-                assert time.monotonic() - t0 >= proj.settle_s
+                waited = time.monotonic() - t0
+                assert waited >= proj.settle_s  # a lower bound: load only makes it longer
                 stamps.append(proj.shown_at)
                 assert _as_shown(case.displayed(), img)
                 assert np.array_equal(proj.last_image, img)
@@ -231,7 +232,8 @@ class RigContract:
             with pytest.raises(Cancelled):
                 rig.move_to({a.name: goal})
             timer.join()
-            assert time.monotonic() - t0 >= 0.25  # it ran until the stop came (no upper bound: CI is loaded)
+            ran = time.monotonic() - t0
+            assert ran >= 0.25  # it ran until the stop came (a lower bound: load only makes it longer)
             st = rig.status()
             assert st.state == "Idle"
             assert start < st.position[a.name] < goal

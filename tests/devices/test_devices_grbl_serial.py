@@ -44,7 +44,8 @@ def test_a_dropped_reply_times_out_and_is_retried(rig, emulator):
     emulator.inject("drop:G0")
     t0 = time.monotonic()
     assert rig.move_to({"X": 10.0}) == {"X": 10.0, "Y": 0.0}
-    assert FAST["timeout_s"] <= time.monotonic() - t0  # it waited for the reply (no upper bound)
+    waited = time.monotonic() - t0
+    assert waited >= FAST["timeout_s"]  # it waited for the reply (a lower bound: load only makes it longer)
     assert emulator.lines()[-2:] == ["G0 X10", "G0 X10"]  # the same absolute move, re-sent
     assert any("'G0 X10': timeout (attempt 1 of 3)" in n for n in notes(rig))
 
