@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import time
 from pathlib import Path
 from typing import Annotated
@@ -142,6 +143,9 @@ def emulate_rig(
 
     machine_axes = _parse_axes(axes)
     faults = [Fault.parse(f) for f in fault or []]
+    # Ctrl-C (SIGINT) stops it even when started from a shell or test runner that ignores SIGINT
+    # for its children (background jobs, pytest-xdist workers): the ignore is inherited over exec
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     emu = GrblEmulator(machine_axes, speedup=speedup, homing_required=homing, faults=faults)
     port = emu.start()
     desc = ", ".join(f"{a.name} [{a.min:g}, {a.max:g}] max {a.max_rate:g}/min" for a in machine_axes)
